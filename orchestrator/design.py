@@ -1,0 +1,442 @@
+"""Designs of experiments and coded <-> natural units (pure: no files, no clock).
+
+Conventions
+-----------
+- A :class:`Factor` maps its natural range ``low..high`` (SI units, whatever the caller
+  uses) to coded levels ``-1..+1``: ``coded = (natural - centre) / half_range``.
+  Coded values beyond +-1 (CCD axial points, widened optimisation ranges) are allowed.
+- Every design keeps its matrix in **coded** units (``Design.coded``, shape
+  ``(runs, factors)``) in run order; ``Design.natural`` is derived from the factors.
+- ``Design.std_order`` gives each run's 1-based position in standard order; with
+  ``randomize`` the run order is a permutation drawn from ``numpy.random.default_rng(seed)``
+  and the seed is recorded in ``Design.seed`` (drawn fresh and recorded if not given).
+- Factor names are free text (``soil.shear_modulus`` is fine): nothing here builds
+  formulas from them.
+
+Example
+-------
+>>> fs = [Factor("A", 0.05, 0.45), Factor("B", 5e8, 2.5e9), Factor("C", 0.3, 0.7)]
+>>> d = box_behnken(fs, center=5)
+>>> d.coded.shape
+(17, 3)
+>>> float(fs[0].to_natural(0.0))
+0.25
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Literal, Protocol, Sequence
+
+import numpy as np
+import pandas as pd
+import pyDOE3
+
+from orchestrator.errors import ConfigError
+
+__all__ = [
+    "Factor",
+    "Design",
+    "plackett_burman",
+    "box_behnken",
+    "central_composite",
+    "full_factorial",
+    "steepest_ascent",
+    "to_coded",
+    "to_natural",
+    "parse_factor",
+]
+
+
+@dataclass(frozen=True)
+class Factor:
+    """A design factor: ``low`` is coded -1, ``high`` is coded +1 (natural units)."""
+
+    name: str
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ConfigError(f"factor name must be a non-empty string, got {self.name!r}")
+        for what, v in (("low", self.low), ("high", self.high)):
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+                raise ConfigError(f"factor {self.name!r}: {what} must be a finite number, got {v!r}")
+        if not self.low < self.high:
+            raise ConfigError(
+                f"factor {self.name!r}: low must be below high, got low={self.low!r} high={self.high!r}"
+            )
+
+    @property
+    def center(self) -> float:
+        """Natural value at coded 0."""
+        return (self.low + self.high) / 2.0
+
+    @property
+    def half_range(self) -> float:
+        """Natural units per coded unit."""
+        return (self.high - self.low) / 2.0
+
+    def to_coded(self, natural: float | np.ndarray) -> np.ndarray | float:
+        """Natural -> coded (-1 at ``low``, +1 at ``high``)."""
+        return (np.asarray(natural, dtype=float) - self.center) / self.half_range
+
+    def to_natural(self, coded: float | np.ndarray) -> np.ndarray | float:
+        """Coded -> natural."""
+        return np.asarray(coded, dtype=float) * self.half_range + self.center
+
+
+def parse_factor(spec: str) -> Factor:
+    """Parse ``NAME=LOW:HIGH`` (natural units) into a :class:`Factor`.
+
+    >>> parse_factor("soil.shear_modulus=5e8:2.5e9")
+    Factor(name='soil.shear_modulus', low=500000000.0, high=2500000000.0)
+    """
+    if "=" not in spec:
+        raise ConfigError(f"factor spec {spec!r}: expected NAME=LOW:HIGH")
+    name, _, rng = spec.rpartition("=")
+    parts = rng.split(":")
+    if len(parts) != 2:
+        raise ConfigError(f"factor spec {spec!r}: expected NAME=LOW:HIGH, got range {rng!r}")
+    try:
+        low, high = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ConfigError(f"factor spec {spec!r}: LOW and HIGH must be numbers, got {rng!r}") from None
+    return Factor(name.strip(), low, high)
+
+
+def to_coded(factors: Sequence[Factor], natural: np.ndarray) -> np.ndarray:
+    """Natural matrix ``(n, k)`` -> coded matrix, column j through ``factors[j]``."""
+    x = np.atleast_2d(np.asarray(natural, dtype=float))
+    if x.shape[1] != len(factors):
+        raise ConfigError(f"expected {len(factors)} columns, got {x.shape[1]}")
+    c = np.array([f.center for f in factors])
+    h = np.array([f.half_range for f in factors])
+    return (x - c) / h
+
+
+def to_natural(factors: Sequence[Factor], coded: np.ndarray) -> np.ndarray:
+    """Coded matrix ``(n, k)`` -> natural matrix, column j through ``factors[j]``."""
+    x = np.atleast_2d(np.asarray(coded, dtype=float))
+    if x.shape[1] != len(factors):
+        raise ConfigError(f"expected {len(factors)} columns, got {x.shape[1]}")
+    c = np.array([f.center for f in factors])
+    h = np.array([f.half_range for f in factors])
+    return x * h + c
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A design in run order. ``coded`` is ``(runs, factors)`` in coded units.
+
+    ``dummy_coded`` holds the unused Plackett-Burman columns (coded, same run order);
+    their names are ``dummies``. ``std_order[i]`` is run i's 1-based standard-order index.
+    """
+
+    kind: str
+    factors: tuple[Factor, ...]
+    coded: np.ndarray
+    std_order: tuple[int, ...]
+    seed: int | None = None
+    center_points: int = 0
+    dummies: tuple[str, ...] = ()
+    dummy_coded: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    notes: str = ""
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.factors]
+
+    @property
+    def natural(self) -> np.ndarray:
+        """The matrix in natural units, run order."""
+        return to_natural(self.factors, self.coded)
+
+    @property
+    def runs(self) -> int:
+        return int(self.coded.shape[0])
+
+    def to_frame(self) -> pd.DataFrame:
+        """Columns: ``run`` (1-based run order), ``std_order``, one natural-unit column per
+        factor (named by the factor), one coded column per factor (``NAME_coded``), then
+        the dummy columns (coded) for Plackett-Burman."""
+        data: dict[str, np.ndarray | list[int]] = {
+            "run": list(range(1, self.runs + 1)),
+            "std_order": list(self.std_order),
+        }
+        nat = self.natural
+        for j, f in enumerate(self.factors):
+            data[f.name] = nat[:, j]
+        for j, f in enumerate(self.factors):
+            data[f"{f.name}_coded"] = self.coded[:, j]
+        for j, d in enumerate(self.dummies):
+            data[d] = self.dummy_coded[:, j]
+        return pd.DataFrame(data)
+
+    def metadata(self) -> dict:
+        """JSON-able description (kind, factors with levels, seed, centre points, dummies)."""
+        return {
+            "kind": self.kind,
+            "runs": self.runs,
+            "factors": [{"name": f.name, "low": f.low, "high": f.high} for f in self.factors],
+            "seed": self.seed,
+            "center_points": self.center_points,
+            "dummies": list(self.dummies),
+            "notes": self.notes,
+        }
+
+
+def _check_factors(factors: Iterable[Factor], kmin: int, kmax: int, what: str) -> tuple[Factor, ...]:
+    fs = tuple(factors)
+    for f in fs:
+        if not isinstance(f, Factor):
+            raise ConfigError(f"{what}: expected Factor objects, got {f!r}")
+    if not kmin <= len(fs) <= kmax:
+        raise ConfigError(f"{what}: needs {kmin} to {kmax} factors, got {len(fs)}")
+    names = [f.name for f in fs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"{what}: duplicate factor name(s) {dup}")
+    return fs
+
+
+def _check_center(center: int, what: str) -> int:
+    if not isinstance(center, (int, np.integer)) or isinstance(center, bool) or center < 0:
+        raise ConfigError(f"{what}: center must be a non-negative integer, got {center!r}")
+    return int(center)
+
+
+def _order(n: int, seed: int | None, randomize: bool | None) -> tuple[np.ndarray, int | None]:
+    """Run order permutation (indices into standard order) and the recorded seed."""
+    if randomize is None:
+        randomize = seed is not None
+    if not randomize:
+        return np.arange(n), seed
+    if seed is None:
+        # Drawn here, recorded in the Design, so the order can be reproduced.
+        seed = int(np.random.SeedSequence().entropy % (2**32))
+    rng = np.random.default_rng(int(seed))
+    return rng.permutation(n), int(seed)
+
+
+def _build(
+    kind: str,
+    fs: tuple[Factor, ...],
+    std: np.ndarray,
+    center: int,
+    seed: int | None,
+    randomize: bool | None,
+    dummies: tuple[str, ...] = (),
+    dummy_std: np.ndarray | None = None,
+    notes: str = "",
+) -> Design:
+    k = len(fs)
+    rows = [std]
+    if center:
+        rows.append(np.zeros((center, k)))
+    full = np.vstack(rows)
+    n = full.shape[0]
+    dmat = np.zeros((n, len(dummies)))
+    if dummy_std is not None and len(dummies):
+        dmat[: dummy_std.shape[0]] = dummy_std
+    perm, seed = _order(n, seed, randomize)
+    return Design(
+        kind=kind,
+        factors=fs,
+        coded=_frozen(full[perm]),
+        std_order=tuple(int(i) + 1 for i in perm),
+        seed=seed,
+        center_points=center,
+        dummies=dummies,
+        dummy_coded=_frozen(dmat[perm]),
+        notes=notes,
+    )
+
+
+def plackett_burman(
+    factors: Sequence[Factor],
+    seed: int | None = None,
+    randomize: bool | None = None,
+    center: int = 0,
+) -> Design:
+    """Plackett-Burman screening design in **12 runs** for 1-11 factors (coded +-1).
+
+    Factors take the first columns of the 12-run matrix; the remaining columns are
+    returned as dummies (``dummy1``...), whose sums of squares form the error of the
+    main-effects ANOVA. Optional centre points are appended (coded 0).
+    ``randomize`` defaults to ``seed is not None``.
+    """
+    fs = _check_factors(factors, 1, 11, "Plackett-Burman (12 runs)")
+    center = _check_center(center, "Plackett-Burman")
+    # pyDOE3 picks the run count from the factor count; 11 columns is the 12-run matrix.
+    h = np.asarray(pyDOE3.pbdesign(11), dtype=float)
+    assert h.shape == (12, 11)
+    k = len(fs)
+    ndum = 11 - k
+    dummies = tuple(f"dummy{i + 1}" for i in range(ndum))
+    dstd = np.vstack([h[:, k:], np.zeros((center, ndum))]) if ndum else None
+    return _build("pb", fs, h[:, :k], center, seed, randomize, dummies, dstd)
+
+
+# Box & Behnken (1960), the balanced incomplete block designs for 6 and 7 factors:
+# each block is a 2^3 factorial on three factors, the others at 0.
+_BBD_BLOCKS = {
+    6: [(0, 1, 3), (1, 2, 4), (2, 3, 5), (0, 3, 4), (1, 4, 5), (0, 2, 5)],
+    7: [(3, 4, 5), (0, 5, 6), (1, 4, 6), (0, 1, 3), (2, 3, 6), (0, 2, 4), (1, 2, 5)],
+}
+
+
+def box_behnken(
+    factors: Sequence[Factor],
+    center: int = 5,
+    seed: int | None = None,
+    randomize: bool | None = None,
+) -> Design:
+    """Box-Behnken design for 3-7 factors (coded -1/0/+1) with ``center`` centre points.
+
+    3-5 factors: all pairs at +-1 with the others at 0 (pyDOE3), 12 / 24 / 40 runs plus
+    centres. 6 and 7 factors: Box & Behnken's 3-factor blocks, 48 / 56 runs plus centres.
+    The study: 3 factors, 5 centre points, 17 runs.
+    """
+    fs = _check_factors(factors, 3, 7, "Box-Behnken")
+    center = _check_center(center, "Box-Behnken")
+    k = len(fs)
+    if k <= 5:
+        std = np.asarray(pyDOE3.bbdesign(k, center=0), dtype=float)
+        # pyDOE3 appends at least one centre row even with center=0 for some versions.
+        std = std[np.any(std != 0, axis=1)]
+    else:
+        cube = np.asarray(pyDOE3.ff2n(3), dtype=float)
+        blocks = []
+        for cols in _BBD_BLOCKS[k]:
+            b = np.zeros((8, k))
+            b[:, list(cols)] = cube
+            blocks.append(b)
+        std = np.vstack(blocks)
+    return _build("bbd", fs, std, center, seed, randomize)
+
+
+def central_composite(
+    factors: Sequence[Factor],
+    center: int = 6,
+    alpha: Literal["rotatable", "orthogonal", "faced"] | float = "rotatable",
+    inscribed: bool = False,
+    seed: int | None = None,
+    randomize: bool | None = None,
+) -> Design:
+    """Central composite design for 2-10 factors, coded units.
+
+    The factorial part is a full 2^k at +-1 and the axial points sit at +-alpha
+    (``rotatable``: (2^k)^(1/4); ``orthogonal``: the orthogonal-blocking value;
+    ``faced``: 1; or a number). With ``inscribed`` the whole design is scaled so the
+    axial points are at +-1 (the natural range is then never exceeded). ``center``
+    centre points are appended.
+    """
+    fs = _check_factors(factors, 2, 10, "central composite")
+    center = _check_center(center, "central composite")
+    k = len(fs)
+    cube = np.asarray(pyDOE3.ff2n(k), dtype=float)[:, ::-1]
+    nf = cube.shape[0]
+    if alpha == "rotatable":
+        a = nf**0.25
+    elif alpha == "faced":
+        a = 1.0
+    elif alpha == "orthogonal":
+        a = _orthogonal_alpha(k, nf, center)
+    elif isinstance(alpha, (int, float)) and alpha > 0:
+        a = float(alpha)
+    else:
+        raise ConfigError(
+            f"central composite: alpha must be rotatable, orthogonal, faced or a positive number, got {alpha!r}"
+        )
+    star = np.zeros((2 * k, k))
+    for j in range(k):
+        star[2 * j, j] = -a
+        star[2 * j + 1, j] = a
+    std = np.vstack([cube, star])
+    if inscribed:
+        std = std / a
+    note = f"alpha={a:.6g}" + (" (inscribed)" if inscribed else "")
+    return _build("ccd", fs, std, center, seed, randomize, notes=note)
+
+
+def _orthogonal_alpha(k: int, nf: int, n0: int) -> float:
+    """Alpha making the quadratic CCD orthogonal (Myers, Montgomery & Anderson-Cook):
+    alpha = [ (sqrt(N * nf) - nf)^2 / 4 ]^(1/4) with N = nf + 2k + n0."""
+    n = nf + 2 * k + n0
+    return float(((math.sqrt(n * nf) - nf) ** 2 / 4.0) ** 0.25)
+
+
+def full_factorial(
+    factors: Sequence[Factor],
+    center: int = 0,
+    seed: int | None = None,
+    randomize: bool | None = None,
+) -> Design:
+    """Two-level full factorial 2^k (k = 1-12), coded +-1, the first factor changing
+    fastest in standard order (Yates order), plus ``center`` centre points."""
+    fs = _check_factors(factors, 1, 12, "full factorial")
+    center = _check_center(center, "full factorial")
+    std = np.asarray(pyDOE3.ff2n(len(fs)), dtype=float)[:, ::-1]
+    return _build("factorial", fs, std, center, seed, randomize)
+
+
+class _FirstOrderFit(Protocol):
+    """What :func:`steepest_ascent` needs from a fit (``analysis.SurfaceFit`` has it)."""
+
+    factors: tuple[Factor, ...]
+
+    def coded_coefficients(self) -> dict[str, float]: ...
+
+
+def steepest_ascent(
+    fit: _FirstOrderFit,
+    step: float = 1.0,
+    n_steps: int = 5,
+    descend: bool = False,
+    origin: Sequence[float] | None = None,
+) -> Design:
+    """Path of steepest ascent (the "climbing test") from a first-order fit.
+
+    Coded units: the factor with the largest ``|b_j|`` moves ``step`` coded units per
+    step and every other factor moves ``step * b_i / |b_j|`` (Montgomery's rule), so
+    the path follows the gradient of the fitted plane. ``descend`` walks downhill.
+    Returns ``n_steps + 1`` points starting at ``origin`` (default: the centre), in
+    order (not randomised: the test is sequential). Only the fit's main-effect
+    coefficients are used.
+    """
+    if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 1):
+        raise ConfigError(f"steepest ascent: n_steps must be a positive integer, got {n_steps!r}")
+    if not (math.isfinite(step) and step > 0):
+        raise ConfigError(f"steepest ascent: step must be a positive number, got {step!r}")
+    fs = tuple(fit.factors)
+    coefs = fit.coded_coefficients()
+    missing = [f.name for f in fs if f.name not in coefs]
+    if missing:
+        raise ConfigError(f"steepest ascent: the fit has no main-effect term for {missing}")
+    b = np.array([coefs[f.name] for f in fs], dtype=float)
+    if descend:
+        b = -b
+    bmax = float(np.max(np.abs(b)))
+    if bmax == 0:
+        raise ConfigError("steepest ascent: all main-effect coefficients are zero; no direction")
+    delta = step * b / bmax
+    x0 = np.zeros(len(fs)) if origin is None else np.asarray(origin, dtype=float)
+    pts = x0 + np.arange(n_steps + 1)[:, None] * delta
+    return Design(
+        kind="steepest_ascent",
+        factors=fs,
+        coded=_frozen(pts),
+        std_order=tuple(range(1, n_steps + 2)),
+        seed=None,
+        center_points=0,
+        dummy_coded=_frozen(np.zeros((n_steps + 1, 0))),
+        notes=f"step={step} coded units on the largest effect; {'descent' if descend else 'ascent'}",
+    )

@@ -27,11 +27,14 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from orchestrator.errors import ConfigError, OutputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from orchestrator.indices import Indices
 
 #: Column names of a receiver record, in file order.
 COLUMNS: tuple[str, ...] = (
@@ -137,20 +140,24 @@ def parse_record(text: str, path: str = "<string>") -> Record:
     if not lines[0].lstrip().startswith("#"):
         raise OutputError("first line is not a '#' title line", path=path, line=1)
     ncol = len(COLUMNS)
+    # a title naming exactly our columns (any order) maps them by name; else file order
+    names = lines[0].lstrip().lstrip("#").split()
+    order = [names.index(c) for c in COLUMNS] if sorted(names) == sorted(COLUMNS) else list(range(ncol))
     rows: list[list[float]] = []
     steps: list[int] = []
     for lineno, line in enumerate(lines[1:], start=2):
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
             continue
-        fields = stripped.split()
-        if len(fields) != ncol:
+        raw = stripped.split()
+        if len(raw) != ncol:
             raise OutputError(
-                f"expected {ncol} fields ({' '.join(COLUMNS)}), found {len(fields)}"
+                f"expected {ncol} fields ({' '.join(COLUMNS)}), found {len(raw)}"
                 " (truncated or malformed row)",
                 path=path,
                 line=lineno,
             )
+        fields = [raw[i] for i in order]
         try:
             step_f = float(fields[0])
             values = [float(v) for v in fields[1:]]
@@ -334,3 +341,43 @@ def read_case_signal(
         baseline=str(settings.get("baseline", "mean")),
     )
     return sig, dict(wave), dict(settings)
+
+
+def case_indices(case_dir: str | Path, picker: str | None = None) -> Indices:
+    """Indices of a finished case directory, without rerunning LIGGGHTS.
+
+    Reads ``case.json`` and the receiver records (see :func:`read_case_signal`), applies
+    the case file's ``"indices"`` settings (``picker`` overrides the case file's picker
+    when given) and returns :func:`orchestrator.indices.compute_indices`.
+
+    Raises:
+        OutputError: missing/unreadable case file or records, or a ``"wave"`` object
+            without a positive ``path_length`` and ``frequency``.
+        ConfigError: invalid index settings or picker name.
+    """
+    sig, wave, settings = read_case_signal(case_dir)
+    return _indices_of(sig, wave, settings, picker, Path(case_dir))
+
+
+def case_signal_and_indices(
+    case_dir: str | Path, picker: str | None = None
+) -> tuple[ReceiverSignal, Indices]:
+    """Like :func:`case_indices`, also returning the signal (for plots)."""
+    sig, wave, settings = read_case_signal(case_dir)
+    return sig, _indices_of(sig, wave, settings, picker, Path(case_dir))
+
+
+def _indices_of(sig: ReceiverSignal, wave: dict[str, Any], settings: dict[str, Any],
+                picker: str | None, case_dir: Path) -> Indices:
+    from orchestrator import indices as _ind
+
+    values = {}
+    for key in ("path_length", "frequency"):
+        try:
+            values[key] = float(wave[key])
+        except (KeyError, TypeError, ValueError):
+            raise OutputError(f'"wave" has no numeric {key!r}', path=case_dir / CASE_FILE) from None
+        if not values[key] > 0:
+            raise OutputError(f'"wave".{key} must be > 0', path=case_dir / CASE_FILE)
+    opts = _ind.IndexSettings.from_mapping(settings, picker=picker)
+    return _ind.compute_indices(sig, values["path_length"], values["frequency"], opts)

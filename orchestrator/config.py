@@ -1,0 +1,459 @@
+"""Case files: the pydantic schema, the loader, overrides, and the derived physics.
+
+A case file is TOML, SI units throughout. Every section and default is below; defaults
+for steel, pzt and the contact pairs are the study's fixed values (METHOD.md tables).
+Unknown keys are refused. Errors are gathered into one ``ConfigError`` whose lines each
+name the field (dotted, as in the file and in ``--set``), the value and what is allowed.
+
+Derived quantities (pure functions at the end): Young's modulus ``E = 2 G (1 + nu)``,
+the Rayleigh time step, and the time steps actually used.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from orchestrator.errors import ConfigError
+
+# --- documented limits ------------------------------------------------------------------
+#: A time step above this fraction of the Rayleigh time step is refused. LIGGGHTS.md: a wave
+#: step of 43 % of the Rayleigh time blew up; 21 % still gave the same indices.
+TIME_STEP_REFUSE_FRACTION = 0.35
+#: Above this fraction asdem warns (LIGGGHTS's own check/timestep/gran uses 0.2).
+TIME_STEP_WARN_FRACTION = 0.2
+#: Fractions of the Rayleigh time used when a time step is "auto": the fill is robust at
+#: 0.15; the wave keeps its amplitude within ~1 % at a few per cent (LIGGGHTS.md).
+AUTO_FILL_FRACTION = 0.15
+AUTO_WAVE_FRACTION = 0.03
+#: Random close packing of monodisperse spheres: no fill can be denser.
+MAX_PACKING_FRACTION = 0.64
+#: Young's modulus above which LIGGGHTS (SI units) needs ``hard_particles yes``.
+HARD_PARTICLES_E = 1e9
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Restitution = Annotated[float, Field(gt=0, le=1)]
+Poisson = Annotated[float, Field(ge=0, lt=0.5)]
+TimeStep = Annotated[float, Field(gt=0)] | Literal["auto"]
+
+#: Rolling-friction models LIGGGHTS 3.8 knows. ``cdt`` ruins the wave signal (LIGGGHTS.md)
+#: but stays selectable for comparison.
+RollingModel = Literal["epsd2", "epsd", "cdt", "off"]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Box(_Section):
+    """Inner box: x = thickness, y = wave path (exciter wall at y=0), z = up. Metres."""
+
+    height: Positive = 0.07
+    length: Positive = 0.05
+    thickness: Positive = 0.016
+    #: top of the particle insertion region, as a fraction of the wall height
+    fill_height_fraction: Annotated[float, Field(gt=0, le=1)] = 0.9
+
+
+class SizeClass(_Section):
+    radius: Positive
+    #: mass fraction of this class (the fractions are normalised)
+    fraction: Positive
+
+
+class Particles(_Section):
+    """Either one ``radius`` or a ``size_distribution``; either ``volume_fraction`` of the
+    insertion region or a ``count``."""
+
+    radius: Positive | None = 0.001
+    size_distribution: list[SizeClass] | None = None
+    volume_fraction: Annotated[float, Field(gt=0, le=MAX_PACKING_FRACTION)] | None = 0.3
+    count: Annotated[int, Field(gt=0)] | None = None
+    #: any non-negative integer; asdem derives LIGGGHTS's prime seeds from it
+    seed: Annotated[int, Field(ge=0)] = 1
+
+    @model_validator(mode="after")
+    def _one_of_each(self) -> "Particles":
+        if self.size_distribution is not None and "radius" in self.model_fields_set:
+            raise ValueError("give either radius or size_distribution, not both")
+        if self.count is not None and "volume_fraction" in self.model_fields_set:
+            raise ValueError("give either volume_fraction or count, not both")
+        return self
+
+    @property
+    def classes(self) -> list[tuple[float, float]]:
+        """(radius m, mass fraction) pairs, fractions summing to 1."""
+        if self.size_distribution:
+            total = sum(c.fraction for c in self.size_distribution)
+            return [(c.radius, c.fraction / total) for c in self.size_distribution]
+        assert self.radius is not None
+        return [(self.radius, 1.0)]
+
+    @property
+    def min_radius(self) -> float:
+        return min(r for r, _ in self.classes)
+
+    @property
+    def max_radius(self) -> float:
+        return max(r for r, _ in self.classes)
+
+
+class Material(_Section):
+    shear_modulus: Positive
+    poisson_ratio: Poisson
+    density: Positive
+
+    @property
+    def youngs_modulus(self) -> float:
+        return youngs_modulus(self.shear_modulus, self.poisson_ratio)
+
+
+class Soil(Material):
+    shear_modulus: Positive = 1.4e9
+    poisson_ratio: Poisson = 0.3
+    density: Positive = 2650.0
+    restitution: Restitution = 0.5
+    friction: NonNegative = 0.5
+    rolling_friction: NonNegative = 0.25
+
+
+class Steel(Material):
+    shear_modulus: Positive = 7.9e10
+    poisson_ratio: Poisson = 0.25
+    density: Positive = 7860.0
+
+
+class Pzt(Material):
+    shear_modulus: Positive = 7.5e10
+    poisson_ratio: Poisson = 0.32
+    density: Positive = 7900.0
+
+
+class ContactPair(_Section):
+    restitution: Restitution
+    friction: NonNegative
+    rolling_friction: NonNegative
+
+
+class Contacts(_Section):
+    rolling_model: RollingModel = "epsd2"
+    soil_steel: ContactPair = ContactPair(restitution=0.5, friction=0.5, rolling_friction=0.05)
+    soil_pzt: ContactPair = ContactPair(restitution=0.5, friction=0.4, rolling_friction=0.04)
+
+
+class Protocol(_Section):
+    """Times in seconds, speeds in m/s. Time steps may be "auto" (a documented fraction of
+    the Rayleigh time step of the smallest particle)."""
+
+    fill_time_step: TimeStep = "auto"
+    #: fill and settle under gravity
+    fill_duration: Positive = 0.05
+    #: alpha = h1 / h, plate travel over soil height
+    compression_ratio: Annotated[float, Field(gt=0, lt=0.5)] = 0.12
+    plate_speed: Positive = 0.5
+    hold_duration: Positive = 0.005
+    wave_time_step: TimeStep = 1e-7
+    #: pre-trigger baseline recorded before the excitation starts
+    baseline: Positive = 2e-5
+    #: recorded after the excitation starts
+    record_length: Positive = 4e-4
+    #: slowest wave the record must still catch (sets the shortest allowed record)
+    min_plausible_velocity: Positive = 150.0
+
+
+class Excitation(_Section):
+    """Exciter wall displacement along the wave path (y).
+
+    ``sine``: ``y = A sin(2 pi f t)`` for ``cycles`` periods, the study's drive. Its
+    velocity jumps from 0 to ``2 pi f A`` at t = 0, which is itself a broadband kick.
+    ``smooth``: the same sine under a Hann envelope, ``y = A sin(2 pi f t) sin^2(pi t / (N T))``,
+    zero displacement and velocity at both ends (no jump), at the price of a broader pulse.
+    """
+
+    amplitude: NonNegative = 1e-5
+    frequency: Positive = 40000.0
+    cycles: Annotated[int, Field(ge=1, le=20)] = 1
+    shape: Literal["sine", "smooth"] = "sine"
+
+
+class Receiver(_Section):
+    sampling_interval: Positive = 1e-7
+
+
+class Output(_Section):
+    """Optional VTK dumps for ParaView (particles and meshes), every ``vtk_interval`` s."""
+
+    vtk: bool = False
+    vtk_interval: Positive = 1e-3
+    vtk_wave_interval: Positive = 1e-5
+
+
+class Indices(_Section):
+    """How the acoustic indices are computed (see docs/indices.md). Settings are passed
+    as given to the indices module; unknown names are refused there."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    picker: str | None = None
+
+
+class Execution(_Section):
+    #: MPI ranks for this case (1 = plain ``liggghts``)
+    np: Annotated[int, Field(ge=1, le=1024)] = 1
+    #: wall-clock limit per case, seconds
+    timeout: Positive = 3600.0
+
+
+class Case(_Section):
+    """A whole case file. ``name`` is informative; ``templates`` optionally points at a
+    user template directory searched before the packaged one."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] = "case"
+    templates: str | None = None
+    box: Box = Box()
+    particles: Particles = Particles()
+    soil: Soil = Soil()
+    steel: Steel = Steel()
+    pzt: Pzt = Pzt()
+    contacts: Contacts = Contacts()
+    protocol: Protocol = Protocol()
+    excitation: Excitation = Excitation()
+    receiver: Receiver = Receiver()
+    output: Output = Output()
+    indices: Indices = Indices()
+    execution: Execution = Execution()
+
+    @field_validator("templates")
+    @classmethod
+    def _no_control_chars(cls, v: str | None) -> str | None:
+        if v is not None and any(ord(ch) < 32 for ch in v):
+            raise ValueError("must not contain control characters (newlines, tabs)")
+        return v
+
+    @model_validator(mode="after")
+    def _physics(self) -> "Case":
+        problems = physics_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+# --- derived physics (pure) -------------------------------------------------------------
+
+
+def youngs_modulus(shear_modulus: float, poisson_ratio: float) -> float:
+    """E = 2 G (1 + nu), Pa.
+
+    >>> youngs_modulus(1.0e9, 0.25)
+    2500000000.0
+    """
+    return 2.0 * shear_modulus * (1.0 + poisson_ratio)
+
+
+def rayleigh_time_step(radius: float, shear_modulus: float, poisson_ratio: float, density: float) -> float:
+    """Rayleigh time step (s) of a sphere: pi r sqrt(rho/G) / (0.1631 nu + 0.8766).
+
+    >>> round(rayleigh_time_step(1e-3, 1.4e9, 0.3, 2650) * 1e6, 3)
+    4.67
+    """
+    return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson_ratio + 0.8766)
+
+
+def critical_time_step(case: Case) -> float:
+    """The Rayleigh time step of the smallest soil particle (the binding one)."""
+    s = case.soil
+    return rayleigh_time_step(case.particles.min_radius, s.shear_modulus, s.poisson_ratio, s.density)
+
+
+def _round_to_divide(dt_max: float, interval: float) -> float:
+    """Largest step <= dt_max that divides ``interval`` into whole steps."""
+    return interval / math.ceil(interval / dt_max - 1e-9)
+
+
+def fill_time_step(case: Case) -> float:
+    p = case.protocol
+    if p.fill_time_step == "auto":
+        return float(f"{AUTO_FILL_FRACTION * critical_time_step(case):.2g}")
+    return p.fill_time_step
+
+
+def wave_time_step(case: Case) -> float:
+    """The wave step: a whole number of steps per sampling interval and per period."""
+    p = case.protocol
+    if p.wave_time_step == "auto":
+        return _round_to_divide(AUTO_WAVE_FRACTION * critical_time_step(case), case.receiver.sampling_interval)
+    return p.wave_time_step
+
+
+def whole_steps(interval: float, dt: float) -> int | None:
+    """interval / dt if it is a whole number (to 1e-6 relative), else None."""
+    n = interval / dt
+    return round(n) if abs(n - round(n)) <= 1e-6 * max(1.0, n) and round(n) >= 1 else None
+
+
+def needs_hard_particles(case: Case) -> bool:
+    return any(m.youngs_modulus > HARD_PARTICLES_E for m in (case.soil, case.steel, case.pzt))
+
+
+def time_step_warnings(case: Case) -> list[str]:
+    """Steps above the warning fraction (still allowed)."""
+    crit = critical_time_step(case)
+    out = []
+    for name, dt in (("protocol.fill_time_step", fill_time_step(case)), ("protocol.wave_time_step", wave_time_step(case))):
+        if TIME_STEP_WARN_FRACTION * crit < dt <= TIME_STEP_REFUSE_FRACTION * crit:
+            out.append(f"{name} = {dt:g} s is {dt / crit:.0%} of the Rayleigh time step {crit:.3g} s "
+                       f"(above the {TIME_STEP_WARN_FRACTION:.0%} advised)")
+    return out
+
+
+def physics_problems(case: Case) -> list[str]:
+    """Cross-field checks, each message naming field, value and the allowed range."""
+    out: list[str] = []
+    crit = critical_time_step(case)
+    limit = TIME_STEP_REFUSE_FRACTION * crit
+    for name, dt in (("protocol.fill_time_step", fill_time_step(case)), ("protocol.wave_time_step", wave_time_step(case))):
+        if dt > limit:
+            out.append(f"{name} = {dt:g} s is above the stability limit {limit:.3g} s "
+                       f"({TIME_STEP_REFUSE_FRACTION:.0%} of the Rayleigh time step {crit:.3g} s "
+                       f"of the smallest particle, r = {case.particles.min_radius:g} m)")
+    dt_w = wave_time_step(case)
+    for name, interval in (("receiver.sampling_interval", case.receiver.sampling_interval),
+                           ("excitation period 1/excitation.frequency", 1.0 / case.excitation.frequency),
+                           ("protocol.baseline", case.protocol.baseline)):
+        if whole_steps(interval, dt_w) is None:
+            out.append(f"{name} = {interval:g} s is not a whole number of wave time steps ({dt_w:g} s)")
+
+    box, parts = case.box, case.particles
+    d_max = 2 * parts.max_radius
+    for name, size in (("box.thickness", box.thickness), ("box.length", box.length)):
+        if size < 2 * d_max:
+            out.append(f"{name} = {size:g} m cannot hold particles of diameter {d_max:g} m "
+                       f"(needs >= {2 * d_max:g} m: two diameters)")
+    region = insertion_region(case)
+    region_volume = math.prod(hi - lo for lo, hi in region)
+    if region_volume <= 0:
+        out.append(f"box.height = {box.height:g} m leaves no room to insert particles")
+    elif parts.count is not None:
+        fraction = parts.count * mean_particle_volume(parts) / region_volume
+        if fraction > MAX_PACKING_FRACTION:
+            out.append(f"particles.count = {parts.count} needs a volume fraction {fraction:.2f} of the "
+                       f"insertion region (allowed <= {MAX_PACKING_FRACTION}): enlarge the box or insert fewer")
+
+    p = case.protocol
+    shortest = box.length / p.min_plausible_velocity + case.excitation.cycles / case.excitation.frequency
+    if p.record_length < shortest:
+        out.append(f"protocol.record_length = {p.record_length:g} s is too short for the wave to cross "
+                   f"box.length = {box.length:g} m at protocol.min_plausible_velocity = "
+                   f"{p.min_plausible_velocity:g} m/s (needs >= {shortest:.3g} s)")
+    return out
+
+
+def insertion_region(case: Case) -> tuple[tuple[float, float], ...]:
+    """(lo, hi) per axis of the insertion region: one radius (plus a margin) off every
+    wall, up to ``fill_height_fraction`` of the wall height."""
+    margin = 1.1 * case.particles.max_radius
+    b = case.box
+    return ((margin, b.thickness - margin), (margin, b.length - margin),
+            (margin, b.fill_height_fraction * b.height))
+
+
+def mean_particle_volume(parts: Particles) -> float:
+    """Volume per particle for the mass-fraction mix (classes of equal density)."""
+    # number fraction of class i is proportional to (mass fraction)/(volume)
+    vols = [(4.0 / 3.0) * math.pi * r**3 for r, _ in parts.classes]
+    numbers = [f / v for (_, f), v in zip(parts.classes, vols)]
+    return sum(n * v for n, v in zip(numbers, vols)) / sum(numbers)
+
+
+# --- loading, overrides, errors ---------------------------------------------------------
+
+
+def _format_validation_error(exc: ValidationError, source: str) -> str:
+    lines = [f"{source}: invalid case"]
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-after"))
+        value = err.get("input")
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key (not part of the case schema; check the spelling)"
+        ctx = err.get("ctx") or {}
+        bounds = ", ".join(f"{k} {v}" for k, v in ctx.items() if k in ("gt", "ge", "lt", "le"))
+        shown = "" if isinstance(value, dict) else f" = {value!r}"
+        lines.append(f"  {loc or '(case)'}{shown}: {msg}" + (f" (allowed: {bounds})" if bounds and bounds not in msg else ""))
+    return "\n".join(lines)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``soil.shear_modulus=1.4e9`` -> (["soil", "shear_modulus"], 1.4e9).
+
+    The value is read as a TOML value (numbers, booleans, quoted strings, arrays); a bare
+    word is taken as a string.
+
+    >>> parse_override("contacts.rolling_model=epsd2")
+    (['contacts', 'rolling_model'], 'epsd2')
+    """
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected NAME=VALUE, e.g. soil.shear_modulus=1.4e9")
+    key, raw = text.split("=", 1)
+    path = key.strip().split(".")
+    if not all(path):
+        raise ConfigError(f"--set {text!r}: empty part in the dotted name {key!r}")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return path, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """A deep copy of ``data`` with each ``--set NAME=VALUE`` applied."""
+    out = json.loads(json.dumps(data))
+    for text in overrides:
+        path, value = parse_override(text)
+        node = out
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {text!r}: {part!r} is a value, not a section")
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def case_from_dict(data: dict[str, Any], source: str = "case") -> Case:
+    try:
+        return Case.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_validation_error(exc, source)) from None
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such case file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_case(path: Path, overrides: list[str] | None = None) -> Case:
+    """Read, override and validate a case file."""
+    data = apply_overrides(read_toml(path), overrides or [])
+    return case_from_dict(data, str(path))
+
+
+def canonical_parameters(case: Case) -> dict[str, Any]:
+    """Every parameter with defaults filled in (JSON-ready); the case id hashes this."""
+    data = case.model_dump(mode="json")
+    # where to find templates and how to execute do not change the physics
+    data.pop("templates", None)
+    data.pop("execution", None)
+    data.pop("name", None)
+    return data

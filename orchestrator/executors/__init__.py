@@ -1,0 +1,1 @@
+"""Executors: how cases run on this machine (``local``) or a cluster (``slurm``)."""

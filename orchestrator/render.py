@@ -1,0 +1,276 @@
+"""Case -> Deck: the one Jinja environment and the deck context, pure.
+
+Template search path: the case's ``templates`` directory (if any), then
+``$ASDEM_TEMPLATES`` (if set), then the packaged templates. Only validated numbers and
+names from fixed sets reach a deck: the environment's ``finalize`` refuses any other
+string, so a newline can never smuggle a LIGGGHTS command (``shell``) into a deck.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jinja2
+
+from orchestrator import __version__
+from orchestrator import config as cfg
+from orchestrator.config import Case
+from orchestrator.errors import ConfigError
+from orchestrator.geometry import bench_meshes
+
+#: The deck files of one case, in the order they run.
+PACKING_DECK = "in.packing"
+WAVE_DECKS = {"reference": "in.wave_reference", "excited": "in.wave_excited"}
+RECORD_FILES = {"reference": "recv_reference.txt", "excited": "recv_excited.txt"}
+RESTART_FILE = "packing.restart"
+MESH_DIR = "meshes"
+#: Columns of the receiver records (fix print), in order.
+RECORD_COLUMNS = ("step", "time", "receiver_fx", "receiver_fy", "receiver_fz",
+                  "exciter_fx", "exciter_fy", "exciter_fz", "exciter_y", "plate_fz")
+
+_SAFE_WORD = re.compile(r"^[A-Za-z0-9_.\-/]+$")
+
+
+def packaged_template_dir() -> Path:
+    """The templates shipped with asdem: ``templates/`` in a checkout, else the copy
+    installed as package data ``orchestrator.templates`` by a wheel."""
+    checkout = Path(__file__).resolve().parent.parent / "templates"
+    if checkout.is_dir():
+        return checkout
+    return Path(str(resources.files("orchestrator.templates")))
+
+
+def template_search_path(user_dir: str | Path | None = None) -> list[Path]:
+    dirs = []
+    if user_dir:
+        dirs.append(Path(user_dir).expanduser())
+    env_dir = os.environ.get("ASDEM_TEMPLATES")  # read at call time, not import time
+    if env_dir:
+        dirs.append(Path(env_dir).expanduser())
+    dirs.append(packaged_template_dir())
+    return dirs
+
+
+def _deck_value(value: Any) -> Any:
+    """Every ``{{ }}`` in a deck goes through here."""
+    if isinstance(value, bool):
+        raise ConfigError(f"template bug: boolean {value!r} printed into a deck")
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ConfigError(f"non-finite number {value!r} would reach the deck")
+        return format(value, ".15g")
+    if isinstance(value, str) and _SAFE_WORD.match(value):
+        return value
+    raise ConfigError(f"refusing to write {value!r} into a deck: only numbers and plain names are allowed")
+
+
+def environment(user_dir: str | Path | None = None) -> jinja2.Environment:
+    for d in template_search_path(user_dir)[:-1]:
+        if not d.is_dir():
+            raise ConfigError(f"templates = {str(d)!r}: no such template directory")
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader([str(d) for d in template_search_path(user_dir)]),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        autoescape=False,
+        finalize=_deck_value,
+    )
+
+
+# --- the case's derived numbers --------------------------------------------------------
+
+
+def _next_prime(n: int) -> int:
+    def is_prime(k: int) -> bool:
+        if k < 2:
+            return False
+        return all(k % d for d in range(2, int(math.isqrt(k)) + 1))
+
+    while not is_prime(n):
+        n += 1
+    return n
+
+
+def liggghts_seeds(seed: int, count: int) -> list[int]:
+    """LIGGGHTS wants distinct primes > 10000 as seeds; derive ``count`` of them from one
+    user seed (any non-negative integer), deterministically.
+
+    >>> liggghts_seeds(1, 3)
+    [2000003, 2000029, 2000039]
+    """
+    out, n = [], 1_000_000 * (seed + 1)
+    for _ in range(count):
+        n = _next_prime(n + 1)
+        out.append(n)
+    return out
+
+
+def _pair_matrix(case: Case, attr: str) -> list[float]:
+    """3x3 per-type-pair matrix, types 1 soil, 2 steel, 3 pzt. Mesh-mesh pairs never
+    touch; they get the soil-steel value."""
+    soil = getattr(case.soil, attr)
+    ss = getattr(case.contacts.soil_steel, attr)
+    sp = getattr(case.contacts.soil_pzt, attr)
+    return [soil, ss, sp,
+            ss, ss, ss,
+            sp, ss, ss]
+
+
+def wave_meta(case: Case) -> dict[str, Any]:
+    """What the signal stage needs to read a record (written to case.json as ``wave``)."""
+    return {
+        "dt": cfg.wave_time_step(case),
+        "sample_interval": case.receiver.sampling_interval,
+        "baseline": case.protocol.baseline,
+        "record_length": case.protocol.record_length,
+        "path_length": case.box.length,
+        "frequency": case.excitation.frequency,
+        "amplitude": case.excitation.amplitude,
+        "cycles": case.excitation.cycles,
+        "shape": case.excitation.shape,
+    }
+
+
+def deck_context(case: Case) -> dict[str, Any]:
+    """All numbers and names the templates use (SI units)."""
+    b, parts, p, exc = case.box, case.particles, case.protocol, case.excitation
+    dt_fill, dt_wave = cfg.fill_time_step(case), cfg.wave_time_step(case)
+    margin = parts.max_radius
+    region = cfg.insertion_region(case)
+    seeds = liggghts_seeds(parts.seed, 2 + len(parts.classes))
+    period = 1.0 / exc.frequency
+    n_exc = cfg.whole_steps(exc.cycles * period, dt_wave)
+    n_record = round(p.record_length / dt_wave)
+    nchunk = 100
+    vtk_every = max(1, round(case.output.vtk_interval / dt_fill))
+    return {
+        "asdem_version": __version__,
+        "hard_particles": cfg.needs_hard_particles(case),
+        "domain": {"xlo": -margin, "xhi": b.thickness + margin, "ylo": -margin, "yhi": b.length + margin,
+                   "zlo": -margin, "zhi": b.height + margin},
+        "box": {"thickness": b.thickness, "length": b.length, "height": b.height},
+        "area_plate": b.thickness * b.length,
+        "neighbor_skin": 0.2 * parts.min_radius,
+        "materials": {
+            "youngs": [case.soil.youngs_modulus, case.steel.youngs_modulus, case.pzt.youngs_modulus],
+            "poisson": [case.soil.poisson_ratio, case.steel.poisson_ratio, case.pzt.poisson_ratio],
+            "restitution": _pair_matrix(case, "restitution"),
+            "friction": _pair_matrix(case, "friction"),
+            "rolling_friction": _pair_matrix(case, "rolling_friction"),
+        },
+        "rolling_model": case.contacts.rolling_model,
+        "mesh_dir": MESH_DIR,
+        "restart_file": RESTART_FILE,
+        "fill": {
+            "dt": dt_fill,
+            "region": [v for lohi in region for v in lohi],
+            "seed_insert": seeds[0],
+            "seed_distribution": seeds[1],
+            "templates": [{"id": f"pts{i + 1}", "seed": seeds[2 + i], "radius": r, "fraction": f}
+                          for i, (r, f) in enumerate(parts.classes)],
+            "density": case.soil.density,
+            "volume_fraction": parts.volume_fraction if parts.count is None else None,
+            "count": parts.count,
+            "steps": max(1, round(p.fill_duration / dt_fill)),
+            "max_radius": parts.max_radius,
+        },
+        "compress": {
+            "ratio": p.compression_ratio,
+            "speed": p.plate_speed,
+            "gap": 0.2 * parts.max_radius,
+            "nchunk": nchunk,
+            # enough approach chunks for the plate to travel the whole wall height
+            "max_chunks": math.ceil(b.height / (p.plate_speed * dt_fill * nchunk)) + 1,
+            "hold_steps": max(1, round(p.hold_duration / dt_fill)),
+        },
+        "wave": {
+            "dt": dt_wave,
+            "sample_steps": cfg.whole_steps(case.receiver.sampling_interval, dt_wave),
+            "baseline_steps": cfg.whole_steps(p.baseline, dt_wave),
+            "excite_steps": n_exc,
+            "free_steps": max(1, n_record - n_exc),
+            "frequency": exc.frequency,
+            "period": period,
+            "omega": 2.0 * math.pi * exc.frequency,
+            "envelope_rate": math.pi / (exc.cycles * period),
+            "shape": exc.shape,
+            "columns": list(RECORD_COLUMNS),
+        },
+        "vtk": {"enabled": case.output.vtk, "fill_every": vtk_every,
+                "wave_every": max(1, round(case.output.vtk_wave_interval / dt_wave))},
+    }
+
+
+# --- the pure product ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Deck:
+    """Everything a case directory holds before LIGGGHTS runs: file name -> text."""
+
+    case_id: str
+    files: dict[str, str]
+    case_json: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def stages(self) -> list[str]:
+        """Deck files in run order."""
+        return list(self.case_json["stages"])
+
+
+def case_id(case: Case) -> str:
+    """Hash of the canonical parameters (sorted JSON): same physics, same id."""
+    blob = json.dumps(cfg.canonical_parameters(case), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def render_case(case: Case) -> Deck:
+    """Render every deck and mesh of a case. Pure: returns texts, writes nothing."""
+    env = environment(case.templates)
+    ctx = deck_context(case)
+    files: dict[str, str] = {}
+    try:
+        files[PACKING_DECK] = env.get_template("packing.liggghts.j2").render(ctx)
+        for run, deck in WAVE_DECKS.items():
+            amp = case.excitation.amplitude if run == "excited" else 0.0
+            files[deck] = env.get_template("wave.liggghts.j2").render(
+                ctx, run=run, amplitude=amp, record_file=RECORD_FILES[run])
+    except jinja2.TemplateNotFound as exc:
+        raise ConfigError(f"template {exc.name!r} not found in {[str(d) for d in template_search_path(case.templates)]}") from None
+    except jinja2.UndefinedError as exc:
+        raise ConfigError(f"template error: {exc.message}") from None
+    for name, text in bench_meshes(case.box.thickness, case.box.length, case.box.height).items():
+        files[f"{MESH_DIR}/{name}"] = text
+    cid = case_id(case)
+    case_json = {
+        "case_id": cid,
+        "name": case.name,
+        "asdem_version": __version__,
+        "parameters": cfg.canonical_parameters(case),
+        "derived": {
+            "youngs_modulus": {"soil": case.soil.youngs_modulus, "steel": case.steel.youngs_modulus,
+                               "pzt": case.pzt.youngs_modulus},
+            "rayleigh_time_step": cfg.critical_time_step(case),
+            "fill_time_step": cfg.fill_time_step(case),
+            "wave_time_step": cfg.wave_time_step(case),
+            "hard_particles": cfg.needs_hard_particles(case),
+        },
+        "wave": wave_meta(case),
+        "indices": case.indices.model_dump(mode="json", exclude_none=True),
+        "execution": case.execution.model_dump(mode="json"),
+        "stages": [PACKING_DECK, *WAVE_DECKS.values()],
+        "records": dict(RECORD_FILES),
+    }
+    return Deck(case_id=cid, files=files, case_json=case_json)

@@ -382,7 +382,8 @@ def _format_validation_error(exc: ValidationError, source: str) -> str:
         if err["type"] == "extra_forbidden":
             msg = "unknown key (not part of the case schema; check the spelling)"
         ctx = err.get("ctx") or {}
-        bounds = ", ".join(f"{k} {v}" for k, v in ctx.items() if k in ("gt", "ge", "lt", "le"))
+        symbols = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+        bounds = " and ".join(f"{symbols[k]} {v}" for k, v in ctx.items() if k in symbols)
         shown = "" if isinstance(value, dict) else f" = {value!r}"
         lines.append(f"  {loc or '(case)'}{shown}: {msg}" + (f" (allowed: {bounds})" if bounds and bounds not in msg else ""))
     return "\n".join(lines)

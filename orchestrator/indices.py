@@ -389,8 +389,14 @@ def aic_curve(x: np.ndarray, eps: float) -> np.ndarray:
 
 
 def pick_aic(t: np.ndarray, s: np.ndarray, fw: FirstWave, coarse: float, window: float) -> float:
-    """AIC onset on ``[coarse - window, first peak]`` (window in s)."""
-    i_start = int(np.searchsorted(t, coarse - window, side="left"))
+    """AIC onset on ``[coarse - window, first peak]`` (window in s).
+
+    The window start is counted in samples from the coarse pick's sample, so shifting the
+    signal by whole samples shifts the window (and the pick) by exactly as many.
+    """
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    i_coarse = int(np.searchsorted(t, coarse, side="left"))
+    i_start = max(i_coarse - int(round(window / dt)), 0)
     i_end = fw.peak_index
     if i_end - i_start < 3:
         return float(coarse)

@@ -49,7 +49,13 @@ install_packages() {
     fi
 }
 
-pid_alive() { [ -f "$1" ] && kill -0 "$(cat "$1")" 2>/dev/null; }
+# A process that exited but was not reaped (a zombie: this machine's PID 1 does not reap
+# orphans) still answers `kill -0`; count it as gone.
+proc_alive() {
+    kill -0 "$1" 2>/dev/null || return 1
+    [ "$(awk '{print $3}' "/proc/$1/stat" 2>/dev/null)" != Z ]
+}
+pid_alive() { [ -f "$1" ] && proc_alive "$(cat "$1")"; }
 
 start_munge() {
     if [ -S "$MUNGE_SOCKET" ] && munge -n </dev/null 2>/dev/null | unmunge >/dev/null 2>&1; then
@@ -70,10 +76,12 @@ start_munge() {
     install -d -o munge -g munge -m 0700 /var/lib/munge /var/log/munge
     # munged runs as the munge user, so its pid and log files go where that user can write.
     runuser -u munge -- munged --pid-file=/run/munge/munged.pid --log-file=/var/log/munge/munged.log
-    # Remember that we, not the machine, started it: `stop` stops only what we started.
-    cp /run/munge/munged.pid "$DIR/munged.pid"
     for _ in $(seq 50); do
-        munge -n </dev/null 2>/dev/null | unmunge >/dev/null 2>&1 && return 0
+        if munge -n </dev/null 2>/dev/null | unmunge >/dev/null 2>&1; then
+            # Remember that we, not the machine, started it: `stop` stops only that.
+            cp /run/munge/munged.pid "$DIR/munged.pid"
+            return 0
+        fi
         sleep 0.1
     done
     log "munged did not come up; see /var/log/munge/munged.log"; exit 1
@@ -162,11 +170,12 @@ cmd_start() {
 stop_pidfile() {  # stop_pidfile FILE NAME: TERM, wait, then KILL
     local f="$1" name="$2" pid
     [ -f "$f" ] || return 0
-    pid="$(cat "$f")"
-    if kill -0 "$pid" 2>/dev/null; then
+    pid="$(cat "$f" 2>/dev/null || true)"
+    [ -n "$pid" ] || { rm -f "$f"; return 0; }
+    if proc_alive "$pid"; then
         kill -TERM "$pid" 2>/dev/null || true
-        for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
-        if kill -0 "$pid" 2>/dev/null; then
+        for _ in $(seq 50); do proc_alive "$pid" || break; sleep 0.1; done
+        if proc_alive "$pid"; then
             log "$name ($pid) ignored TERM; killing"; kill -KILL "$pid" 2>/dev/null || true
         fi
     fi

@@ -251,6 +251,23 @@ def test_poll_uses_sacct_for_tasks_squeue_forgot(monkeypatch, tmp_path):
     assert st[tmp_path / "b"].category == "cancelled" and st[tmp_path / "b"].signal == 15
 
 
+def test_task_forgotten_by_slurm_is_judged_by_run_json(monkeypatch, tmp_path):
+    monkeypatch.setattr(S, "_run", FakeSlurm("", None))
+    for name in ("fresh", "stale", "none"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "fresh" / "run.json").write_text("{}")
+    (tmp_path / "stale" / "run.json").write_text("{}")
+    now = time.time()
+    import os
+    os.utime(tmp_path / "stale" / "run.json", (now - 3600, now - 3600))
+    sub = Submission("5", {0: tmp_path / "fresh", 1: tmp_path / "stale", 2: tmp_path / "none"},
+                     now - 60)
+    st = StatusPoller(SlurmSettings(poll_interval_s=1)).poll([sub])
+    assert st[tmp_path / "fresh"].category == "done"
+    assert st[tmp_path / "stale"].state == MISSING
+    assert st[tmp_path / "none"].state == MISSING
+
+
 def test_poll_latest_submission_wins(monkeypatch, tmp_path):
     fake = FakeSlurm("1_0|CANCELLED|0:01\n2_0|RUNNING|0:01\n", None)
     monkeypatch.setattr(S, "_run", fake)

@@ -730,7 +730,8 @@ class StatusPoller:
         """State of every task of ``submissions``, keyed by case directory.
 
         If a case appears in several submissions, the latest submission wins. A task no
-        source knows is reported as ``MISSING`` (category ``cancelled``).
+        source knows is COMPLETED if its case has a ``run.json`` newer than the submission,
+        else ``MISSING`` (category ``cancelled``).
         """
         subs = sorted(submissions, key=lambda s: s.submitted_at)
         if not subs:
@@ -753,9 +754,28 @@ class StatusPoller:
             for idx, case in s.task_map.items():
                 st = states.get((s.job_id, idx))
                 if st is None:
-                    st = SlurmTaskState(s.job_id, idx, MISSING, MISSING)
+                    st = _forgotten(s, idx, Path(case))
                 out[Path(case)] = st
         return out
+
+
+#: Slack (s) for clock differences between the submit host and the file server.
+RUN_JSON_CLOCK_SLACK_S = 5.0
+
+
+def _forgotten(sub: Submission, idx: int, case: Path) -> SlurmTaskState:
+    """A task neither squeue nor sacct knows: finished long ago (squeue forgets after
+    ``MinJobAge``, default 300 s) or cancelled while pending. The job script deletes
+    ``run.json`` when it starts, so a ``run.json`` newer than the submission is this
+    task's result: COMPLETED. Otherwise MISSING (category ``cancelled``)."""
+    try:
+        mtime = (case / "run.json").stat().st_mtime
+    except OSError:
+        mtime = None
+    if mtime is not None and mtime >= sub.submitted_at - RUN_JSON_CLOCK_SLACK_S:
+        return SlurmTaskState(sub.job_id, idx, "COMPLETED",
+                              "COMPLETED (from run.json; Slurm no longer knows the job)")
+    return SlurmTaskState(sub.job_id, idx, MISSING, MISSING)
 
 
 def _all_known(states: Mapping[TaskKey, SlurmTaskState], subs: list[Submission], job: str) -> bool:

@@ -38,6 +38,8 @@ __all__ = [
     "prepare_table",
     "model_terms",
     "fit_surface",
+    "auto_model",
+    "screening_from_fit",
     "reduce_terms",
     "screening_anova",
 ]
@@ -532,6 +534,20 @@ def _auto_model(coded: np.ndarray) -> str:
         if X.shape[0] > X.shape[1] and np.linalg.matrix_rank(X) == X.shape[1]:
             return m
     return "linear"
+
+
+def auto_model(
+    table: pd.DataFrame,
+    factors: Sequence[str | Factor],
+    response: str,
+    levels: Mapping[str, Any] | None = None,
+) -> str:
+    """The model ``model="auto"`` would fit: the highest of quadratic / interaction /
+    linear this table estimates with at least one residual degree of freedom
+    (``linear`` when none does; a saturated screening table then goes to
+    :func:`screening_anova`)."""
+    _, coded, _ = prepare_table(table, factors, [response], levels)
+    return _auto_model(coded)
 
 
 def fit_surface(

@@ -18,6 +18,7 @@ app = typer.Typer(
 # --- command groups, one module each (keep this block: each line registers one area) ---
 from orchestrator import cli_case; cli_case.register(app)  # noqa: E702,I001
 from orchestrator import cli_indices; cli_indices.register(app)  # noqa: E702,I001
+from orchestrator import cli_doe; cli_doe.register(app)  # noqa: E702,I001
 # ---------------------------------------------------------------------------------------
 
 

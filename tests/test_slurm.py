@@ -276,6 +276,30 @@ def test_poll_latest_submission_wins(monkeypatch, tmp_path):
     assert st[tmp_path / "a"].job_id == "2"
 
 
+def test_executor_retries_failed_status_queries(tmp_path):
+    err = S.SlurmError("slurm_load_jobs error: Socket timed out on send/recv operation")
+    answers = iter([err, {tmp_path: SlurmTaskState("3", 0, "RUNNING", "RUNNING")}, err, err,
+                    {tmp_path: SlurmTaskState("3", 0, "COMPLETED", "COMPLETED")}])
+
+    class Poller:
+        def poll(self, subs):
+            a = next(answers)
+            if isinstance(a, Exception):
+                raise a
+            return a
+
+    got = []
+    ex = SlurmExecutor(SlurmSettings(), tmp_path, ["true"], poller=Poller())
+    ex.run([tmp_path], lambda c, st: got.append(st.category), None,
+           [Submission("3", {0: tmp_path}, 1.0)])
+    assert got == ["done"] and ex.submissions == []
+    ex2 = SlurmExecutor(SlurmSettings(), tmp_path, ["true"], poller=Poller(),
+                        max_poll_failures=2)
+    answers = iter([err, err])
+    with pytest.raises(S.SlurmError):
+        ex2.run([tmp_path], lambda c, st: None, None, [Submission("3", {0: tmp_path}, 1.0)])
+
+
 # ----------------------------------------------------------------- real Slurm
 
 def stand_in(tmp_path: Path, n: int, sleeps: list[float]) -> list[Path]:

@@ -811,6 +811,7 @@ class SlurmExecutor:
     task_command: Sequence[str] | None = None
     poller: StatusPoller | None = None
     submissions: list[Submission] = field(default_factory=list)  # made by this executor
+    max_poll_failures: int = 10  # consecutive failed status queries before giving up
 
     def run(
         self,
@@ -856,7 +857,7 @@ class SlurmExecutor:
         to_submit: list[Path] = []
         if adopted:
             adopted_subs = list({id(s): s for s in adopted}.values())
-            states = poller.poll(_restrict(adopted_subs, set(cases)))
+            states = self._poll(poller, _restrict(adopted_subs, set(cases)))
             for c in cases:
                 st = states.get(c)
                 if c not in latest or st is None:
@@ -883,11 +884,25 @@ class SlurmExecutor:
                 watch[Path(c)] = (sub.job_id, idx)
         # Poll only the tasks being watched (the newest attempt of each case).
         while watch:
-            states = poller.poll(_restrict(live, set(watch)))
+            states = self._poll(poller, _restrict(live, set(watch)))
             for c, st in states.items():
                 if c in watch and (st.job_id, st.array_index) == watch[c] and st.terminal:
                     del watch[c]
                     on_finished(c, st)
+
+
+    def _poll(self, poller: StatusPoller, subs: list[Submission]) -> dict[Path, SlurmTaskState]:
+        """``poller.poll``, retrying a failed squeue/sacct (controller restarting, network
+        blip) up to ``max_poll_failures`` times in a row (the poller spaces the calls)."""
+        for attempt in range(1, self.max_poll_failures + 1):
+            try:
+                return poller.poll(subs)
+            except SlurmError as e:
+                if attempt == self.max_poll_failures:
+                    raise
+                log.warning("Slurm status query failed (%d/%d): %s", attempt,
+                            self.max_poll_failures, e)
+        raise AssertionError("unreachable")
 
 
 def _cases(s: Submission) -> list[Path]:

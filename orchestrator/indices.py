@@ -47,7 +47,7 @@ picker                 ``"threshold"`` which picker gives ``arrival_time``/``vel
 threshold_k            5.0             threshold = k x pre-trigger RMS noise ...
 threshold_floor        0.01            ... but at least this fraction of A1
 peak_fraction          0.1             fraction of A1 for the ``peak_fraction`` picker
-detect_fraction        0.25            first wave must reach this fraction of A_max
+detect_fraction        0.05            first wave must reach this fraction of A_max
 aic_window             1.0             AIC window starts this many drive periods
                                        before the threshold pick
 tukey_alpha            0.25            Tukey taper parameter of the gate (0 = box)
@@ -55,7 +55,8 @@ frequency_resolution   50.0            Hz, bin spacing after zero padding
 spectrum_min_ratio     0.05            search band low edge / drive frequency
 spectrum_max_ratio     5.0             search band high edge / drive frequency
 max_velocity           3000.0          m/s; faster is flagged ``implausible_velocity``
-max_picker_spread      0.2             (max - min) / median of the picks; above: flag
+max_picker_spread      0.2             (max - min) / median of the onset picks
+                                       (not first_extremum); above: flag
 min_snr                10.0            A1 / noise below this: flag ``low_snr``
 min_gate_samples       8               fewer gate samples: flag ``gate_short``
 baseline               ``"mean"``      ``"mean"`` or ``"linear"`` (used by signals.py)
@@ -115,7 +116,7 @@ class IndexSettings:
     threshold_k: float = 5.0
     threshold_floor: float = 0.01
     peak_fraction: float = 0.1
-    detect_fraction: float = 0.25
+    detect_fraction: float = 0.05
     aic_window: float = 1.0
     tukey_alpha: float = 0.25
     frequency_resolution: float = 50.0
@@ -246,7 +247,8 @@ class Indices:
     whole_record_frequency: float  # Hz
     snr: float  # A1 / noise (inf when the pre-trigger noise is exactly 0)
     noise: float  # N, pre-trigger RMS
-    picker_spread: float  # (max - min) / median of all picks
+    picker_spread: float  # (max - min) / median of the onset picks (threshold, peak_fraction, aic)
+    picker_spread_all: float  # the same including first_extremum (a later phase)
     first_peak_time: float  # s
     first_peak_amplitude: float  # N, signed (polarity x A1)
     gate: Gate | None
@@ -279,6 +281,7 @@ class Indices:
             "snr": _num(self.snr),
             "noise": _num(self.noise),
             "picker_spread": _num(self.picker_spread),
+            "picker_spread_all": _num(self.picker_spread_all),
             "first_peak_time": _num(self.first_peak_time),
             "first_peak_amplitude": _num(self.first_peak_amplitude),
             "gate": self.gate.to_json() if self.gate else None,
@@ -373,7 +376,8 @@ def pick_peak_fraction(t: np.ndarray, s: np.ndarray, fw: FirstWave, fraction: fl
 def aic_curve(x: np.ndarray, eps: float) -> np.ndarray:
     """Maeda's AIC for every split ``k = 1..N-1`` of ``x`` (array of length N - 1).
 
-    ``AIC(k) = k log(var(x[:k]) + eps) + (N - k - 1) log(var(x[k:]) + eps)``.
+    ``AIC(k) = k log(var(x[:k]) + eps) + (N - k - 1) log(var(x[k:]) + eps)``; the splits
+    with a one-sample segment (k = 1 and k = N - 1) are +inf.
     """
     x = np.asarray(x, dtype=np.float64)
     n = x.size
@@ -385,7 +389,12 @@ def aic_curve(x: np.ndarray, eps: float) -> np.ndarray:
     r2 = (x * x).sum() - c2
     m = n - k
     var2 = np.maximum(r2 / m - (r1 / m) ** 2, 0.0)
-    return k * np.log(var1 + eps) + (n - k - 1) * np.log(var2 + eps)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        curve = k * np.log(var1 + eps) + (n - k - 1) * np.log(var2 + eps)
+    # a one-sample segment has no variance: those splits are not candidates
+    curve[0] = np.inf
+    curve[-1] = np.inf
+    return curve
 
 
 def pick_aic(t: np.ndarray, s: np.ndarray, fw: FirstWave, coarse: float, window: float) -> float:
@@ -398,7 +407,7 @@ def pick_aic(t: np.ndarray, s: np.ndarray, fw: FirstWave, coarse: float, window:
     i_coarse = int(np.searchsorted(t, coarse, side="left"))
     i_start = max(i_coarse - int(round(window / dt)), 0)
     i_end = fw.peak_index
-    if i_end - i_start < 3:
+    if i_end - i_start < 4:
         return float(coarse)
     x = s[i_start : i_end + 1]
     curve = aic_curve(x, (AIC_REGULARISATION * fw.amplitude) ** 2)
@@ -519,7 +528,7 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
             velocity=math.nan, dominant_frequency=math.nan, arrival_time=math.nan,
             picker=settings.picker, pickers=nan_pick, flags=tuple(flags), flag_details=flags,
             whole_record_frequency=f_whole, snr=0.0 if noise > 0 else math.nan, noise=noise,
-            picker_spread=math.nan, first_peak_time=math.nan, first_peak_amplitude=math.nan,
+            picker_spread=math.nan, picker_spread_all=math.nan, first_peak_time=math.nan, first_peak_amplitude=math.nan,
             gate=None, spectrum_frequency=_ro(freq[keep]),
             spectrum_amplitude=_ro(np.zeros(int(keep.sum()))),
             whole_spectrum_amplitude=_ro(whole_amp[keep]), path_length=float(path_length),
@@ -545,11 +554,13 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
         flags["implausible_velocity"] = (
             f"velocity {velocity:.4g} m/s from arrival {arrival:.4g} s exceeds max_velocity"
             f" {settings.max_velocity:g} m/s (or the arrival is not after the excitation start)")
-    spread = picker_spread(arrivals)
+    onsets = {n: arrivals[n] for n in ONSET_PICKERS}
+    spread = picker_spread(onsets)
+    spread_all = picker_spread(arrivals)
     if spread > settings.max_picker_spread:
-        lo, hi = min(arrivals, key=arrivals.get), max(arrivals, key=arrivals.get)
+        lo, hi = min(onsets, key=onsets.get), max(onsets, key=onsets.get)
         flags["pickers_disagree"] = (
-            f"picker spread {spread:.1%} > {settings.max_picker_spread:.0%} of the median arrival"
+            f"onset picker spread {spread:.1%} > {settings.max_picker_spread:.0%} of the median arrival"
             f" ({lo} earliest, {hi} latest): velocity depends on the picker")
     snr = fw.amplitude / noise if noise > 0 else math.inf
     if snr < settings.min_snr:
@@ -579,6 +590,7 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
         velocity=velocity, dominant_frequency=f_dom, arrival_time=arrival,
         picker=settings.picker, pickers=picks, flags=tuple(flags), flag_details=flags,
         whole_record_frequency=f_whole, snr=snr, noise=noise, picker_spread=spread,
+        picker_spread_all=spread_all,
         first_peak_time=fw.peak_time, first_peak_amplitude=fw.polarity * fw.amplitude,
         gate=gate, spectrum_frequency=_ro(freq[keep]), spectrum_amplitude=_ro(gate_amp[keep]),
         whole_spectrum_amplitude=_ro(whole_amp[keep]), path_length=float(path_length),

@@ -1,0 +1,325 @@
+"""Acoustic indices: synthetic signals with a known onset and carrier, flags, properties,
+and a real (trimmed) LIGGGHTS smoke-case record.
+
+Tolerances (stated once, used below):
+
+- ONSET_TOL: onset pickers (threshold, peak_fraction, aic) within 0.15 carrier periods of
+  the true onset on tapered, noisy bursts (amplitude pickers are late by construction on a
+  gradual onset; 0.15 T = 8.3 us at 18 kHz, 1.7 % of a 500 m/s arrival over 50 mm), and
+  not earlier than the onset by more than 1 us. On an untapered, noise-free onset: 1 us.
+- PEAK_TOL: first_extremum within 0.5 us of the first peak on noise-free signals; 2 us
+  with 1 % noise (a flat top: noise sigma/A = 1 % moves the sample maximum by about
+  sqrt(2 sigma/A) / (2 pi f) = 1.25 us at 18 kHz).
+- FREQ_REL: first-wave dominant frequency within 1 % of an independent reference (a direct,
+  dense DTFT of the same tapered single cycle, no FFT/padding/interpolation), and within
+  20 % of the carrier (a single gated cycle has a broad spectrum whose peak sits below the
+  carrier). Whole-record frequency of a long burst within 2 % of the carrier.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings as hsettings, strategies as st
+from scipy.signal import windows
+
+from orchestrator.errors import ConfigError
+from orchestrator.indices import (
+    PICKERS,
+    IndexSettings,
+    aic_curve,
+    amplitude_spectrum,
+    compute_indices,
+    dominant_frequency,
+)
+from orchestrator.signals import ReceiverSignal, case_signal_and_indices
+
+DT = 1e-7
+F = 18e3  # carrier (Hz)
+T = 1 / F
+L = 0.05  # path length (m)
+DRIVE = 40e3
+ONSET_TOL = 0.15 * T
+PEAK_TOL = 0.5e-6
+PEAK_TOL_NOISY = 2e-6
+FREQ_REL = 0.01
+SMOKE = Path(__file__).parent / "data" / "smoke_case"
+
+
+def make_signal(force: np.ndarray, npre: int = 200, dt: float = DT) -> ReceiverSignal:
+    """A ReceiverSignal from a force array (time 0 at sample ``npre``), baseline removed."""
+    t = (np.arange(force.size) - npre) * dt
+    pre = t < 0
+    base = float(force[pre].mean()) if pre.any() else 0.0
+    s = force - base
+    noise = float(np.sqrt(np.mean(s[pre] ** 2))) if pre.any() else 0.0
+    z = np.zeros_like(t)
+    return ReceiverSignal(time=t, force=s, exciter_force=z, exciter_displacement=z,
+                          plate_force=z + 100.0, baseline=base, noise=noise,
+                          pretrigger_samples=int(pre.sum()), sample_interval=dt, referenced=True)
+
+
+def burst(onset: float = 1e-4, f: float = F, cycles: float = 2.0, alpha: float = 0.5,
+          amp: float = 0.04, noise: float = 0.0, seed: int = 0, coda: float = 0.5,
+          coda_delay: float = 1.5e-4, n: int = 3200, npre: int = 200, polarity: int = 1) -> np.ndarray:
+    """Tukey(alpha)-enveloped sine burst starting at ``onset`` s, a later coda, noise."""
+    tt = (np.arange(n) - npre) * DT
+    out = np.zeros(n)
+    dur = cycles / f
+
+    def add(t0: float, a: float, phase: float) -> None:
+        tau = tt - t0
+        on = (tau >= 0) & (tau < dur)
+        env = windows.tukey(10001, alpha)[np.clip((tau[on] / dur * 10000).astype(int), 0, 10000)]
+        out[on] += a * env * np.sin(2 * np.pi * f * tau[on] + phase)
+
+    add(onset, polarity * amp, 0.0)
+    if coda:
+        add(onset + coda_delay, coda * amp, 1.0)
+    out += noise * amp * np.random.default_rng(seed).standard_normal(n)
+    return out
+
+
+def first_peak_time(force: np.ndarray, npre: int = 200) -> float:
+    """Time of the extremum of the first lobe of a noise-free signal (sample + parabola)."""
+    nz = np.flatnonzero(force != 0)[0]
+    sign = np.sign(force[nz])
+    end = nz + np.flatnonzero(sign * force[nz:] <= 0)[0]
+    k = nz + int(np.argmax(sign * force[nz:end]))
+    y0, y1, y2 = force[k - 1:k + 2] * sign
+    d = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
+    return (k - npre + d) * DT
+
+
+# ------------------------------------------------------------------ synthetic onsets
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("alpha", [0.3, 0.6])
+def test_onset_pickers_on_tapered_noisy_bursts(seed, alpha):
+    onset = 1e-4 + seed * 1.37e-6
+    clean = burst(onset=onset, alpha=alpha)
+    noisy = clean + 0.01 * 0.04 * np.random.default_rng(seed).standard_normal(clean.size)
+    ind = compute_indices(make_signal(noisy), L, DRIVE)
+    for name in ("threshold", "peak_fraction", "aic"):
+        err = ind.pickers[name].arrival_time - onset
+        assert -1e-6 <= err <= ONSET_TOL, (name, err)
+    assert abs(ind.pickers["first_extremum"].arrival_time - first_peak_time(clean)) < PEAK_TOL_NOISY
+    assert ind.picker == "threshold"
+    assert ind.velocity == pytest.approx(L / ind.pickers["threshold"].arrival_time)
+    assert ind.velocity == pytest.approx(L / onset, rel=ONSET_TOL / onset)
+    assert ind.flags == ()
+
+
+@pytest.mark.parametrize("polarity", [1, -1])
+def test_untapered_noise_free_onset_is_sharp(polarity):
+    onset = 1.234e-4
+    ind = compute_indices(make_signal(burst(onset=onset, alpha=0.0, polarity=polarity)), L, DRIVE)
+    for name in ("threshold", "aic", "peak_fraction"):
+        assert abs(ind.pickers[name].arrival_time - onset) < 1e-6, name
+    clean = burst(onset=onset, alpha=0.0, polarity=polarity)
+    assert abs(ind.pickers["first_extremum"].arrival_time - first_peak_time(clean)) < PEAK_TOL
+    assert math.copysign(1, ind.first_peak_amplitude) == polarity
+    assert ind.snr == math.inf and ind.noise == 0.0
+
+
+def test_first_wave_smaller_than_later_arrivals():
+    """As in the real smoke record: the first lobe is ~12 % of the record maximum."""
+    s = burst(onset=1e-4, alpha=0.0, cycles=0.5, coda=8.0, coda_delay=0.6e-4)
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    assert abs(ind.pickers["threshold"].arrival_time - 1e-4) < 1e-6
+    assert ind.first_peak_time == pytest.approx(1e-4 + T / 4, abs=PEAK_TOL)
+
+
+# -------------------------------------------------------------- synthetic frequency
+
+
+def dense_dtft_peak(x: np.ndarray, dt: float, f_lo: float, f_hi: float) -> float:
+    """Reference: the maximum of |sum x_n exp(-2 pi i f n dt)| on a 5 Hz grid (brute force)."""
+    f = np.arange(f_lo, f_hi, 5.0)
+    n = np.arange(x.size)
+    mag = np.abs(np.exp(-2j * np.pi * np.outer(f, n) * dt) @ x)
+    return float(f[np.argmax(mag)])
+
+
+@pytest.mark.parametrize("f", [12e3, 18e3, 25e3])
+def test_first_wave_frequency_matches_independent_dtft(f):
+    onset = 1e-4
+    s = burst(onset=onset, f=f, alpha=0.0, cycles=3.0, coda=0.0)
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    g = ind.gate
+    assert g.complete and abs(g.start - onset) <= DT and abs(g.end - (onset + 1 / f)) <= 2 * DT
+    gated = make_signal(s).force[g.start_index:g.end_index + 1] * windows.tukey(g.samples, 0.25)
+    ref = dense_dtft_peak(gated, DT, 0.3 * f, 2 * f)
+    assert ind.dominant_frequency == pytest.approx(ref, rel=FREQ_REL)
+    assert ind.dominant_frequency == pytest.approx(f, rel=0.20)
+    assert ind.whole_record_frequency == pytest.approx(f, rel=0.05)
+
+
+def test_whole_record_frequency_of_a_long_burst():
+    s = burst(onset=5e-5, f=F, alpha=1.0, cycles=8.0, coda=0.0, n=5200)
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    assert ind.whole_record_frequency == pytest.approx(F, rel=0.02)
+
+
+def test_spectrum_helpers():
+    dt = 1e-6
+    x = np.sin(2 * np.pi * 10e3 * np.arange(4000) * dt)  # 40 cycles: negligible leakage bias
+    freq, amp, nfft = amplitude_spectrum(x, dt, 0.25, 20.0)
+    assert freq[1] - freq[0] <= 20.0 and nfft >= 1 / (dt * 20.0)
+    f, edge = dominant_frequency(freq, amp, 1e3, 100e3)
+    assert not edge and f == pytest.approx(10e3, rel=1e-3)
+    pulse = np.exp(-0.5 * ((np.arange(400) - 200) / 10.0) ** 2)  # unipolar: spectrum max at DC
+    freq, amp, _ = amplitude_spectrum(pulse, dt, 0.25, 20.0)
+    f, edge = dominant_frequency(freq, amp, 2e3, 100e3)
+    assert edge and f == pytest.approx(2e3, abs=20.0)
+
+
+def test_aic_curve_minimum_at_variance_change():
+    rng = np.random.default_rng(3)
+    x = np.concatenate([0.01 * rng.standard_normal(300), rng.standard_normal(200)])
+    curve = aic_curve(x, 1e-12)
+    assert curve.size == x.size - 1 and curve[0] == curve[-1] == np.inf
+    assert abs(int(np.argmin(curve)) + 1 - 300) <= 3
+
+
+# ------------------------------------------------------------------------- flags
+
+
+def test_no_arrival_is_flagged_and_nan():
+    s = 1e-3 * np.random.default_rng(0).standard_normal(3000)
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    assert "no_arrival" in ind.flags and math.isnan(ind.velocity) and math.isnan(ind.dominant_frequency)
+    d = ind.to_json()
+    json.dumps(d, allow_nan=False)
+    assert d["velocity"] is None and d["flags"] == ["no_arrival"]
+    zero = compute_indices(make_signal(np.zeros(3000)), L, DRIVE)
+    assert "no_arrival" in zero.flags
+
+
+def test_implausibly_fast_arrival_is_flagged_but_reported():
+    s = burst(onset=5e-6, alpha=0.0)  # 50 mm in 5 us = 10 km/s
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    assert "implausible_velocity" in ind.flags
+    assert ind.velocity == pytest.approx(1e4, rel=0.05)
+    assert not ind.pickers["threshold"].plausible
+
+
+def test_gate_cut_by_record_end_is_flagged():
+    s = burst(onset=3.0e-4 - 0.6 * T, alpha=0.0, coda=0.0)  # record ends mid-cycle
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    assert "gate_short" in ind.flags and not ind.gate.complete
+    assert math.isfinite(ind.dominant_frequency)  # still reported
+
+
+def test_low_snr_and_disagreement_are_flagged():
+    s = burst(onset=1e-4, alpha=1.0, noise=0.2, seed=4)
+    ind = compute_indices(make_signal(s), L, DRIVE)
+    assert "low_snr" in ind.flags and ind.snr < 10
+    strict = compute_indices(make_signal(burst(alpha=0.6)), L, DRIVE, {"max_picker_spread": 0.001})
+    assert "pickers_disagree" in strict.flags and strict.picker_spread > 0.001
+    assert strict.picker_spread_all >= strict.picker_spread
+
+
+def test_settings_defaults_and_validation():
+    assert IndexSettings.from_mapping(None) == IndexSettings() == IndexSettings.from_mapping({})
+    assert IndexSettings.from_mapping({"picker": "aic"}, picker=None).picker == "aic"
+    assert IndexSettings.from_mapping({"picker": "aic"}, picker="first_extremum").picker == "first_extremum"
+    for bad in ({"picker": "nope"}, {"threshold_k": -1}, {"peak_fraction": 1.5}, {"min_gate_samples": 2.5},
+                {"unknown": 1}, {"threshold_k": "5"}):
+        with pytest.raises(ConfigError):
+            IndexSettings.from_mapping(bad)
+
+
+@pytest.mark.parametrize("picker", PICKERS)
+def test_every_picker_selectable_and_gate_starts_at_an_onset(picker):
+    sig = make_signal(burst(alpha=0.5, noise=0.005))
+    ind = compute_indices(sig, L, DRIVE, {"picker": picker})
+    assert ind.picker == picker and ind.arrival_time == ind.pickers[picker].arrival_time
+    assert ind.gate.start <= ind.first_peak_time  # first_extremum gates from peak_fraction
+    assert ind.to_json()["picker"] == picker
+
+
+# ---------------------------------------------------------------------- properties
+
+burst_params = dict(
+    f=st.floats(8e3, 30e3),
+    alpha=st.floats(0.0, 1.0),
+    onset=st.floats(6e-5, 1.2e-4),
+    polarity=st.sampled_from([1, -1]),
+)
+
+
+@hsettings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shift=st.integers(-300, 300), **burst_params)
+def test_shift_in_time_shifts_every_arrival(shift, f, alpha, onset, polarity):
+    base = burst(onset=onset, f=f, alpha=alpha, polarity=polarity, coda=0.3, n=6000)
+    moved = np.zeros_like(base)  # shift with zero fill; nothing non-zero may fall off
+    if shift >= 0:
+        moved[shift:] = base[:base.size - shift]
+        assert not base[base.size - shift:].any()
+    else:
+        moved[:shift] = base[-shift:]
+        assert not base[:-shift].any()
+    a = compute_indices(make_signal(base), L, DRIVE)
+    b = compute_indices(make_signal(moved), L, DRIVE)
+    for name in PICKERS:
+        da = b.pickers[name].arrival_time - a.pickers[name].arrival_time
+        assert da == pytest.approx(shift * DT, abs=1e-6 * DT), name
+    assert b.dominant_frequency == pytest.approx(a.dominant_frequency, rel=1e-9)
+    assert b.gate.samples == a.gate.samples
+
+
+@hsettings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scale=st.floats(1e-6, 1e6), noise=st.floats(0.0, 0.02), **burst_params)
+def test_amplitude_scale_changes_no_index(scale, noise, f, alpha, onset, polarity):
+    s = burst(onset=onset, f=f, alpha=alpha, polarity=polarity, noise=noise, seed=7)
+    a = compute_indices(make_signal(s), L, DRIVE)
+    b = compute_indices(make_signal(s * scale), L, DRIVE)
+    assert b.velocity == pytest.approx(a.velocity, rel=1e-9)
+    assert b.dominant_frequency == pytest.approx(a.dominant_frequency, rel=1e-9)
+    assert b.whole_record_frequency == pytest.approx(a.whole_record_frequency, rel=1e-9)
+    for name in PICKERS:
+        assert b.pickers[name].arrival_time == pytest.approx(a.pickers[name].arrival_time, rel=1e-9)
+    assert b.flags == a.flags
+
+
+# ------------------------------------------------------------------- real fixture
+
+# Recorded when the fixture was made (asdem indices tests/data/smoke_case, default
+# settings: picker threshold). REAL_REL is the tolerance: these are deterministic
+# functions of a fixed file, so only floating-point noise is allowed.
+REAL_REL = 1e-6
+REAL_EXPECTED = {
+    "velocity": 439.4313018768045,
+    "dominant_frequency": 8954.492223244106,
+    "whole_record_frequency": 10748.351271205707,
+    "arrival_time": 0.00011378342823201431,
+    "threshold": 0.00011378342823201431,
+    "peak_fraction": 0.00012823994000140662,
+    "aic": 0.0001167,
+    "first_extremum": 0.00016090989629357285,
+}
+
+
+@pytest.mark.skipif(not (SMOKE / "READY").exists(), reason="real smoke-case fixture not generated yet")
+def test_real_smoke_record_reproduces_recorded_indices(tmp_path):
+    sig, ind = case_signal_and_indices(SMOKE)
+    assert sig.referenced and sig.noise == 0.0  # excited - reference is exactly 0 before arrival
+    assert sig.sample_interval == pytest.approx(2e-7)
+    for key in ("velocity", "dominant_frequency", "whole_record_frequency", "arrival_time"):
+        assert getattr(ind, key) == pytest.approx(REAL_EXPECTED[key], rel=REAL_REL), key
+    for name in PICKERS:
+        assert ind.pickers[name].arrival_time == pytest.approx(REAL_EXPECTED[name], rel=REAL_REL), name
+    assert ind.flags == ()
+    assert ind.gate.complete and ind.gate.start < ind.first_peak_time < ind.gate.end
+    # physical sanity: the packing filters the 40 kHz drive down
+    assert ind.dominant_frequency < DRIVE and ind.whole_record_frequency < DRIVE
+    from orchestrator.plots_signal import save_indices_plot
+
+    png = save_indices_plot(sig, ind, tmp_path / "smoke.png")
+    assert png.stat().st_size > 10_000

@@ -1,0 +1,61 @@
+"""Benchmark: fit + ANOVA + reduction + optimisation of a 17-run 3-factor Box-Behnken
+with two responses (the study's response-surface step). Prints JSON; target < 2 s.
+
+Run: python bench/analysis.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+from orchestrator.analysis import fit_surface, reduce_terms
+from orchestrator.design import Factor, box_behnken
+from orchestrator.desirability import Goal, optimize
+
+
+def table():
+    fs = [Factor("soil.poisson", 0.05, 0.45), Factor("soil.shear_modulus", 5e8, 2.5e9),
+          Factor("soil.restitution", 0.3, 0.7)]
+    d = box_behnken(fs, center=5, seed=1)
+    x = d.coded
+    rng = np.random.default_rng(0)
+    df = d.to_frame()
+    df["velocity"] = 450 + 40 * x[:, 0] + 30 * x[:, 1] - 10 * x[:, 2] + 5 * x[:, 0] * x[:, 1] - 8 * x[:, 0] ** 2 + rng.normal(0, 2, 17)
+    df["frequency"] = 17000 + 1200 * x[:, 0] + 800 * x[:, 1] + 1000 * x[:, 2] - 500 * x[:, 2] ** 2 + rng.normal(0, 100, 17)
+    return df, fs
+
+
+def once(df, fs) -> dict[str, float]:
+    t0 = time.perf_counter()
+    fits = {r: fit_surface(df, fs, r, model="quadratic") for r in ("velocity", "frequency")}
+    t1 = time.perf_counter()
+    red = {r: reduce_terms(f) for r, f in fits.items()}
+    t2 = time.perf_counter()
+    optimize(red, [Goal("velocity", "target", target=507), Goal("frequency", "target", target=18000)],
+             bounds_coded={"soil.restitution": (-1, 1.5)}, seed=0)
+    t3 = time.perf_counter()
+    return {"fit_anova": t1 - t0, "reduce": t2 - t1, "optimize": t3 - t2, "total": t3 - t0}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    n = ap.parse_args().repeats
+    df, fs = table()
+    once(df, fs)  # warm-up (imports, caches)
+    runs = [once(df, fs) for _ in range(n)]
+    out = {"case": "BBD 3 factors, 17 runs, 2 responses, quadratic + reduction + 2-target optimisation",
+           "repeats": n, "target_s": 2.0}
+    for k in runs[0]:
+        vals = [r[k] for r in runs]
+        out[k] = {"min_s": round(min(vals), 4), "median_s": round(statistics.median(vals), 4)}
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""The design / analyze / optimize command-line contract (CliRunner, one real `asdem`)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import statsmodels.formula.api as smf
+from typer.testing import CliRunner
+
+from orchestrator.cli import app
+
+runner = CliRunner()
+LEVELS = ["--levels", "soil.poisson=0.05:0.45", "--levels", "soil.shear_modulus=5e8:2.5e9",
+          "--levels", "soil.restitution=0.3:0.7"]
+FACTORS = "soil.poisson,soil.shear_modulus,soil.restitution"
+
+
+def run(*args):
+    r = runner.invoke(app, [str(a) for a in args])
+    return r
+
+
+@pytest.fixture
+def results(tmp_path):
+    out = tmp_path / "design.csv"
+    r = run("design", "bbd", "--factor", "soil.poisson=0.05:0.45", "--factor", "soil.shear_modulus=5e8:2.5e9",
+            "--factor", "soil.restitution=0.3:0.7", "--seed", 3, "-o", out)
+    assert r.exit_code == 0, r.output
+    d = pd.read_csv(out)
+    x = d[[c for c in d if c.endswith("_coded")]].to_numpy()
+    e = np.random.default_rng(0).normal(0, 1, (17, 2))
+    d["velocity"] = 450 + 40 * x[:, 0] + 30 * x[:, 1] - 10 * x[:, 2] - 8 * x[:, 0] ** 2 + 2 * e[:, 0]
+    d["frequency"] = 17000 + 1200 * x[:, 0] + 800 * x[:, 1] + 1000 * x[:, 2] + 100 * e[:, 1]
+    p = tmp_path / "results.csv"
+    d.to_csv(p, index=False)
+    return p
+
+
+def test_design_bbd_and_pb(tmp_path):
+    out = tmp_path / "pb.csv"
+    r = run("design", "pb", *sum((["--factor", f"x{i}=0:{i + 1}"] for i in range(6)), []), "--seed", 1, "-o", out)
+    assert r.exit_code == 0, r.output
+    d = pd.read_csv(out)
+    assert len(d) == 12 and "dummy5" in d and "x3_coded" in d
+    assert json.loads((tmp_path / "pb.meta.json").read_text())["seed"] == 1
+    r = run("design", "ccd", "--factor", "a=0:1", "--factor", "b=0:1", "--center", 3, "--no-randomize", "-o", tmp_path / "c.csv")
+    assert r.exit_code == 0 and len(pd.read_csv(tmp_path / "c.csv")) == 4 + 4 + 3
+
+
+def test_analyze_json_contract(results, tmp_path):
+    js = tmp_path / "a.json"
+    r = run("analyze", results, "--factors", FACTORS, "--responses", "velocity,frequency", *LEVELS,
+            "--model", "quadratic", "--reduce", "--json", js, "--plots", tmp_path / "figs")
+    assert r.exit_code == 0, r.output
+    assert "Lack of Fit" in r.output and "Cor Total" in r.output
+    data = json.loads(js.read_text())
+    assert set(data) == {"velocity", "frequency"}
+    v = data["velocity"]
+    for k in ("anova", "coefficients", "r2", "adj_r2", "pred_r2", "contribution_pct", "reduced"):
+        assert k in v
+    srcs = {row["source"] for row in v["anova"]}
+    assert {"Model", "soil.poisson", "soil.poisson*soil.shear_modulus", "soil.poisson^2", "Residual",
+            "Lack of Fit", "Pure Error", "Cor Total"} <= srcs
+    # independent: OLS on the coded columns with simple names
+    df = pd.read_csv(results).rename(columns={"soil.poisson_coded": "A", "soil.shear_modulus_coded": "B",
+                                             "soil.restitution_coded": "C"})
+    ols = smf.ols("velocity ~ A + B + C + A:B + A:C + B:C + I(A**2) + I(B**2) + I(C**2)", df).fit()
+    assert v["r2"] == pytest.approx(ols.rsquared)
+    assert v["coefficients"]["soil.poisson^2"] == pytest.approx(ols.params["I(A ** 2)"])
+    assert set(v["reduced"]["terms"]) < set(v["terms"])
+    assert len(list((tmp_path / "figs").glob("*.png"))) == 6
+
+
+def test_analyze_coded_columns_without_levels(results):
+    r = run("analyze", results, "--factors", "soil.poisson_coded,soil.shear_modulus_coded,soil.restitution_coded",
+            "--responses", "velocity")
+    assert r.exit_code == 0, r.output
+    assert "quadratic model" in r.output
+
+
+def test_optimize_json_contract(results, tmp_path):
+    js = tmp_path / "o.json"
+    r = run("optimize", results, "--factors", FACTORS, "--responses", "velocity,frequency", *LEVELS,
+            "--target", "velocity=480", "--target", "frequency=17500", "--range", "soil.restitution=0.3:0.8",
+            "--reduce", "--json", js)
+    assert r.exit_code == 0, r.output
+    o = json.loads(js.read_text())
+    assert set(o) >= {"optimum", "desirability", "individual", "predicted", "alternatives"}
+    assert set(o["optimum"]["coded"]) == set(FACTORS.split(","))
+    assert o["desirability"] > 0.99
+    assert o["bounds_natural"]["soil.restitution"] == pytest.approx([0.3, 0.8])
+    assert o["optimum"]["natural"]["soil.restitution"] == pytest.approx(
+        0.5 + 0.2 * o["optimum"]["coded"]["soil.restitution"])
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--factors", "soil.poisson,nope", "--responses", "velocity"], "nope"),
+        (["--factors", FACTORS, "--responses", "velocity", "--levels", "soil.poisson=1"], "--levels"),
+        (["--factors", FACTORS, "--responses", "velocity", "--levels", "zzz=0:1"], "zzz"),
+    ],
+)
+def test_analyze_refusals_raise_config_error(results, args, needle):
+    from orchestrator.errors import ConfigError
+
+    r = run("analyze", results, *args)
+    assert isinstance(r.exception, ConfigError) and needle in str(r.exception)
+
+
+def test_optimize_without_goal_refused(results):
+    from orchestrator.errors import ConfigError
+
+    r = run("optimize", results, "--factors", FACTORS, "--responses", "velocity", *LEVELS)
+    assert isinstance(r.exception, ConfigError) and "goal" in str(r.exception)
+
+
+@pytest.mark.skipif(shutil.which("asdem") is None, reason="console script not installed")
+def test_exit_code_2_and_message_through_main(results, tmp_path):
+    bad = tmp_path / "bad.csv"
+    d = pd.read_csv(results).astype({"velocity": object})
+    d.loc[4, "velocity"] = "n/a?"
+    d.to_csv(bad, index=False)
+    p = subprocess.run(["asdem", "analyze", str(bad), "--factors", FACTORS, "--responses", "velocity", *LEVELS],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "'velocity'" in p.stderr and "data row 5" in p.stderr

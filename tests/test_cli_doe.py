@@ -88,8 +88,9 @@ def test_optimize_json_contract(results, tmp_path):
     js = tmp_path / "o.json"
     r = run("optimize", results, "--factors", FACTORS, "--responses", "velocity,frequency", *LEVELS,
             "--target", "velocity=480", "--target", "frequency=17500", "--range", "soil.restitution=0.3:0.8",
-            "--reduce", "--json", js)
+            "--reduce", "--json", js, "--plots", tmp_path / "dfigs")
     assert r.exit_code == 0, r.output
+    assert len(list((tmp_path / "dfigs").glob("desirability_*.png"))) == 3
     o = json.loads(js.read_text())
     assert set(o) >= {"optimum", "desirability", "individual", "predicted", "alternatives"}
     assert set(o["optimum"]["coded"]) == set(FACTORS.split(","))

@@ -182,6 +182,7 @@ def test_user_template_dir_wins(tmp_path):
 
 def test_launch_command_default():
     s = SlurmSettings(time_limit="00:10:00", ranks_per_case=2, mpi_launcher="srun")
+    assert SlurmSettings().mpi_launcher == "mpirun"
     argv = S.launch_command(s, python="py")
     assert argv == ["py", "-m", "orchestrator.launch", "{case_dir}", "--timeout", "540",
                     "--np", "2", "--mpi-launcher", "srun"]
@@ -396,6 +397,26 @@ def test_task_that_dies_without_run_json_is_failed(slurm_cluster, tmp_path):
     assert [st.category for st in got] == ["failed"]
     log_text = next((tmp_path / "work" / "slurm").glob("batch-*/logs/*.out")).read_text()
     assert "exited 7 without writing" in log_text
+
+
+@pytest.mark.slurm
+@pytest.mark.liggghts
+def test_smoke_case_on_slurm(slurm_cluster, tmp_path):
+    """The real smoke case, rendered by `asdem render`, run by the default task command."""
+    import shutil
+    if not shutil.which("liggghts"):
+        pytest.skip("no liggghts on PATH")
+    repo = Path(__file__).resolve().parents[1]
+    case = tmp_path / "smoke"
+    subprocess.run([sys.executable, "-m", "orchestrator.cli", "render",
+                    str(repo / "cases" / "smoke.toml"), "-o", str(case)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    got = []
+    SlurmExecutor(SlurmSettings(**{**FAST, "time_limit": "00:10:00"}), tmp_path / "work").run(
+        [case], lambda c, st: got.append(st))
+    assert [st.category for st in got] == ["done"]
+    run = json.loads((case / "run.json").read_text())
+    assert run["status"] == "ok", run.get("reason")
 
 
 @pytest.mark.slurm

@@ -118,6 +118,9 @@ class SlurmSettings:
     directory before the case (``module load ...``). ``poll_interval_s`` (>= 1 s) is the
     least time between two status queries. ``sbatch``/``sacct``/``squeue``/``scancel`` are
     commands (split like a shell would, e.g. ``"ssh login sbatch"``), looked up when called.
+    ``mpi_launcher`` starts the ranks when ``ranks_per_case > 1``: ``mpirun`` (Open MPI finds
+    the Slurm allocation itself; works everywhere) or ``srun`` (needs a working PMI plugin,
+    e.g. ``MpiDefault=pmix``; the local test cluster has none).
     ``status``: ``"auto"`` asks ``squeue`` (live and recently finished jobs) and, for tasks
     it no longer lists, ``sacct`` if accounting works; ``"sacct"`` asks ``sacct`` first;
     ``"squeue"`` never calls ``sacct``.
@@ -133,7 +136,7 @@ class SlurmSettings:
     extra_sbatch: tuple[str, ...] = ()
     setup: tuple[str, ...] = ()
     poll_interval_s: float = 10.0
-    mpi_launcher: str = "srun"
+    mpi_launcher: str = "mpirun"
     job_name: str = "asdem"
     status: str = "auto"
     max_array_size: int = 1000

@@ -194,6 +194,17 @@ def test_submission_json_roundtrip(tmp_path):
     assert Submission.from_json(json.loads(json.dumps(sub.to_json()))) == sub
 
 
+def test_load_submissions_recovers_lost_record(tmp_path):
+    b = tmp_path / "slurm" / "batch-0001"
+    (b / "logs").mkdir(parents=True)
+    (b / "array.sbatch").write_text("#!/bin/bash\n")
+    (b / "cases.txt").write_text("/x/a\n/x/b\n")
+    assert load_submissions(tmp_path) == []  # nothing started yet: not recoverable
+    (b / "logs" / "77_1.out").write_text("")
+    [sub] = load_submissions(tmp_path)
+    assert sub.job_id == "77" and sub.task_map == {0: Path("/x/a"), 1: Path("/x/b")}
+
+
 # ----------------------------------------------------------------- polling (fake Slurm)
 
 class FakeSlurm:

@@ -645,12 +645,36 @@ def submit_array(
     return sub
 
 
+_LOG_NAME = re.compile(r"^(\d+)_(\d+)\.out$")
+
+
 def load_submissions(workdir: Path | str) -> list[Submission]:
-    """Every submission recorded under ``<workdir>/slurm/``, oldest first."""
+    """Every submission recorded under ``<workdir>/slurm/``, oldest first.
+
+    A batch directory without ``submission.json`` (the submitting process died between
+    ``sbatch`` and writing it) is recovered from its task logs ``logs/JOB_INDEX.out`` once
+    a task has started; until then it is skipped with a warning (its job, if any, will be
+    found on a later run, or can be cancelled by name).
+    """
     root = Path(workdir) / "slurm"
     subs = []
-    for f in sorted(root.glob("batch-*/submission.json")):
-        subs.append(Submission.from_json(json.loads(f.read_text())))
+    for batch in sorted(root.glob("batch-*")):
+        f = batch / "submission.json"
+        if f.is_file():
+            subs.append(Submission.from_json(json.loads(f.read_text())))
+            continue
+        if not (batch / "array.sbatch").is_file():
+            continue
+        jobs = {m.group(1) for p in (batch / "logs").glob("*.out")
+                if (m := _LOG_NAME.match(p.name))}
+        if len(jobs) == 1 and (batch / "cases.txt").is_file():
+            dirs = [Path(ln) for ln in (batch / "cases.txt").read_text().splitlines() if ln]
+            subs.append(Submission(jobs.pop(), dict(enumerate(dirs)),
+                                   (batch / "array.sbatch").stat().st_mtime, batch))
+            log.warning("recovered Slurm job %s of %s from its logs", subs[-1].job_id, batch)
+        else:
+            log.warning("%s has no submission.json and no task logs yet: if it was "
+                        "submitted, its job is not tracked (scancel --name=...)", batch)
     return sorted(subs, key=lambda s: s.submitted_at)
 
 

@@ -19,6 +19,7 @@ app = typer.Typer(
 from orchestrator import cli_case; cli_case.register(app)  # noqa: E702,I001
 from orchestrator import cli_indices; cli_indices.register(app)  # noqa: E702,I001
 from orchestrator import cli_doe; cli_doe.register(app)  # noqa: E702,I001
+from orchestrator import cli_campaign; cli_campaign.register(app)  # noqa: E702,I001
 # ---------------------------------------------------------------------------------------
 
 

@@ -23,6 +23,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,6 +31,10 @@ from orchestrator.casedir import read_case_json, write_json_atomic
 from orchestrator.models import RunRecord, StageResult
 
 RUN_JSON = "run.json"
+#: process group of a running stage, so a later run can kill an orphan of a killed asdem
+PID_FILE = ".running.pid"
+_running_groups: set[int] = set()
+_running_lock = threading.Lock()
 _ASDEM_LINE = re.compile(r"^ASDEM (\w+) (.*)$")
 _ERROR_LINE = re.compile(r"^ERROR( on proc \d+)?:")
 
@@ -138,6 +143,42 @@ def _read(path: Path) -> str:
         return ""
 
 
+def _die_with_parent() -> None:
+    """In the child: get SIGKILL when asdem dies (Linux), so a killed campaign leaves no
+    LIGGGHTS writing into a case directory that a resumed campaign reruns."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def kill_running() -> None:
+    """Kill every LIGGGHTS process group this process started (on Ctrl-C)."""
+    with _running_lock:
+        groups = list(_running_groups)
+    for pgid in groups:
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def kill_orphan(case_dir: Path) -> None:
+    """A stage left running by a killed asdem (pid file still there): kill its group."""
+    path = case_dir / PID_FILE
+    try:
+        pgid = int(path.read_text().strip())
+    except (FileNotFoundError, ValueError):
+        return
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    path.unlink(missing_ok=True)
+
+
 def run_stage(case_dir: Path, deck: str, timeout: float, np: int, mpi_launcher: str) -> tuple[StageResult, str]:
     """Run one deck; returns the result and the log text (log + screen)."""
     name = deck.removeprefix("in.")
@@ -149,7 +190,11 @@ def run_stage(case_dir: Path, deck: str, timeout: float, np: int, mpi_launcher: 
         with open(case_dir / screen, "wb") as out:
             # own session, so a timeout can kill mpirun and all its ranks together
             proc = subprocess.Popen(argv, cwd=case_dir, stdout=out, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, env=run_environment(), start_new_session=True)
+                                    stdin=subprocess.DEVNULL, env=run_environment(), start_new_session=True,
+                                    preexec_fn=_die_with_parent)
+            (case_dir / PID_FILE).write_text(str(proc.pid))
+            with _running_lock:
+                _running_groups.add(proc.pid)
             try:
                 returncode = proc.wait(timeout=max(timeout, 0.001))
             except subprocess.TimeoutExpired:
@@ -160,6 +205,10 @@ def run_stage(case_dir: Path, deck: str, timeout: float, np: int, mpi_launcher: 
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
                 raise
+            finally:
+                with _running_lock:
+                    _running_groups.discard(proc.pid)
+                (case_dir / PID_FILE).unlink(missing_ok=True)
     except FileNotFoundError as exc:
         return StageResult(deck, argv, None, 0.0, f"cannot start {argv[0]!r}: {exc.strerror}"), ""
     wall = time.monotonic() - start
@@ -179,6 +228,7 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
     execution = meta.get("execution", {})
     timeout = float(timeout if timeout is not None else execution.get("timeout", 3600.0))
     np = int(np if np is not None else execution.get("np", 1))
+    kill_orphan(case_dir)
     (case_dir / RUN_JSON).unlink(missing_ok=True)
     stages: list[StageResult] = []
     logs: list[str] = []

@@ -1,0 +1,433 @@
+"""The calibration pipeline: screen -> (climb) -> surface -> optimise -> verify -> report.
+
+This is the one module that composes side effects (case directories, executors, the
+store). Every stage's result is stored with a hash of its inputs; rerunning the same
+command resumes at the first unfinished stage, and a changed campaign recomputes the
+stages it changes (its cases get new ids, never a stale result).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+from rich.console import Console
+
+from orchestrator import analysis, design as doe, desirability
+from orchestrator.campaign import LoadedCampaign, PlannedCase, design_cases, inputs_hash, point_cases
+from orchestrator.casedir import write_case_dir
+from orchestrator.errors import ConfigError
+from orchestrator.executors.base import evaluate, read_run_record
+from orchestrator.executors.local import LocalExecutor
+from orchestrator.models import RunRecord
+from orchestrator.progress import CaseProgress
+from orchestrator.render import render_case
+from orchestrator.store import Store
+
+STAGES = ("screening", "steepest_ascent", "surface", "optimize", "verify")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    retry_failed: bool = False
+    drop_failed: bool = False
+    dry_run: bool = False
+    executor: str | None = None  # overrides the campaign's executor.kind
+    jobs: int | None = None
+    live_progress: bool | None = None
+
+
+@dataclass(frozen=True)
+class CasePlan:
+    """What a batch would do: ids to run, to skip (done), to retry, failed and kept as is."""
+
+    run: list[PlannedCase] = field(default_factory=list)
+    skip: list[PlannedCase] = field(default_factory=list)
+    retry: list[PlannedCase] = field(default_factory=list)
+    failed: list[PlannedCase] = field(default_factory=list)
+
+
+# --- pure planning -----------------------------------------------------------------------
+
+
+def plan_cases(planned: list[PlannedCase], results: dict[str, Any], retry_failed: bool) -> CasePlan:
+    """Sort a stage's cases by what their stored results say (one entry per case id)."""
+    plan = CasePlan()
+    seen: set[str] = set()
+    for p in planned:
+        if p.case_id in seen:
+            continue
+        seen.add(p.case_id)
+        row = results.get(p.case_id)
+        if row is None:
+            plan.run.append(p)
+        elif row.ok:
+            plan.skip.append(p)
+        elif retry_failed:
+            plan.retry.append(p)
+        else:
+            plan.failed.append(p)
+    return plan
+
+
+def keep_factors(screens: dict[str, analysis.ScreeningResult], names: list[str], rule: str,
+                 min_factors: int, max_factors: int) -> tuple[list[str], dict[str, str]]:
+    """Factors that go on to the response surface, in campaign order, with the reason for
+    each decision. Significant ones (for any/all responses) first; topped up or trimmed by
+    the summed contribution (%) over the responses."""
+    sig = {r: set(s.significant()) for r, s in screens.items()}
+    chosen = set.union(*sig.values()) if rule == "any" else set.intersection(*sig.values())
+    contribution = {n: sum(s.contribution_pct.get(n, 0.0) for s in screens.values()) for n in names}
+    by_rank = sorted(names, key=lambda n: -contribution[n])
+    reasons = {}
+    for n in names:
+        where = [r for r in sig if n in sig[r]]
+        reasons[n] = (f"significant for {', '.join(where)}" if where else "not significant") + \
+            f" (summed contribution {contribution[n]:.1f} %)"
+    if len(chosen) > max_factors:
+        keep = [n for n in by_rank if n in chosen][:max_factors]
+        for n in chosen - set(keep):
+            reasons[n] += f"; dropped: only the {max_factors} largest go on"
+        chosen = set(keep)
+    for n in by_rank:
+        if len(chosen) >= min_factors:
+            break
+        if n not in chosen:
+            chosen.add(n)
+            reasons[n] += f"; kept to reach the {min_factors} factors the surface design needs"
+    return [n for n in names if n in chosen], reasons
+
+
+def verification_table(optima: dict[str, dict[str, Any]], simulated: dict[str, dict[str, float]],
+                       targets: dict[str, float]) -> list[dict[str, Any]]:
+    """Rows of predicted vs simulated vs measured with ``|sim - measured| / measured`` in %."""
+    rows = []
+    for label, opt in optima.items():
+        for response, measured in targets.items():
+            sim = simulated.get(label, {}).get(response)
+            pred = opt["predicted"].get(response)
+            rows.append({
+                "optimum": label, "response": response, "predicted": pred, "simulated": sim,
+                "measured": measured,
+                "error_pct": abs(sim - measured) / abs(measured) * 100 if sim is not None else None,
+                "predicted_error_pct": abs(pred - measured) / abs(measured) * 100 if pred is not None else None,
+            })
+    return rows
+
+
+# --- running a batch ---------------------------------------------------------------------
+
+
+def case_dir_for(loaded: LoadedCampaign, case_id: str) -> Path:
+    return loaded.workdir / "cases" / case_id
+
+
+def _harvest(case_dir: Path, case_id: str) -> RunRecord | None:
+    """A finished run.json of this very case (a run that ended after the store last heard
+    of it: asdem killed between LIGGGHTS and the commit, or a Slurm job done meanwhile)."""
+    record = read_run_record(case_dir)
+    return record if record is not None and record.case_id == case_id and record.ok else None
+
+
+def _rendered_id(case_dir: Path) -> str | None:
+    try:
+        return json.loads((case_dir / "case.json").read_text()).get("case_id")
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def make_executor(loaded: LoadedCampaign, options: RunOptions, store: Store):
+    ex = loaded.campaign.executor
+    kind = options.executor or ex.kind
+    if kind == "local":
+        return LocalExecutor(jobs=options.jobs or ex.jobs, ranks_per_case=ex.ranks_per_case,
+                             timeout=ex.timeout, retries=ex.retries)
+    if kind == "slurm":
+        from orchestrator.executors.slurm_adapter import SlurmCampaignExecutor
+
+        return SlurmCampaignExecutor.from_campaign(loaded, store)
+    raise ConfigError(f"executor = {kind!r}: choose local or slurm")
+
+
+def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: list[PlannedCase],
+                    options: RunOptions, console: Console) -> CasePlan:
+    """Register a stage's design points, then run what is not done yet."""
+    store.set_design_points(stage, [
+        {"run": p.run, "replicate": p.replicate, "seed": p.seed, "case_id": p.case_id, "coded": p.coded,
+         "natural": p.natural, "parameters": p.case.model_dump(mode="json"),
+         "case_dir": case_dir_for(loaded, p.case_id)} for p in planned])
+    plan = plan_cases(planned, store.results(), options.retry_failed)
+    console.print(f"[bold]{stage}[/]: {len(planned)} runs, {len(plan.skip)} done, {len(plan.run)} to run, "
+                  f"{len(plan.retry)} to retry, {len(plan.failed)} failed (kept; --retry-failed reruns them)",
+                  highlight=False)
+    if options.dry_run:
+        for what, items in (("run", plan.run), ("retry", plan.retry), ("skip", plan.skip), ("failed", plan.failed)):
+            for p in items:
+                console.print(f"  {what:6s} {p.case_id}  run {p.run} rep {p.replicate}  "
+                              + ", ".join(f"{k}={v:g}" for k, v in p.natural.items()), highlight=False)
+        return plan
+    todo: list[Path] = []
+    executor_name = options.executor or loaded.campaign.executor.kind
+    for p in plan.run + plan.retry:
+        directory = case_dir_for(loaded, p.case_id)
+        harvested = _harvest(directory, p.case_id) if p in plan.run else None
+        if harvested is not None:
+            record, indices = evaluate(directory, harvested)
+            store.record_result(record, indices, executor="harvested")
+            continue
+        if _rendered_id(directory) != p.case_id:
+            # same id = same decks: a directory that is already there (perhaps being run by
+            # a queued Slurm task) is left as it is
+            write_case_dir(render_case(p.case), directory)
+        todo.append(directory)
+    if not todo:
+        return plan
+    executor = make_executor(loaded, options, store)
+    with CaseProgress(stage, len(todo), console=Console(stderr=True), live=options.live_progress) as progress:
+        def finished(case_dir: Path, record: RunRecord, indices: dict | None) -> None:
+            store.record_result(record, indices, executor=executor_name)
+            summary = ""
+            if indices and indices.get("velocity") is not None:
+                summary = f"v = {indices['velocity']:.0f} m/s, f = {indices['dominant_frequency']:.0f} Hz"
+            progress.finished(case_dir, record.status, record.reason, record.wall_time, summary)
+
+        executor.run(todo, finished, on_started=progress.started)
+    return plan
+
+
+def stage_table(store: Store, stage: str, responses: list[str], drop_failed: bool) -> tuple[pd.DataFrame, list[str]]:
+    """The stage's results table with only finished rows; refuses missing runs unless
+    ``drop_failed`` (then says which were dropped)."""
+    table = store.results_table(stage)
+    bad = table[(table["status"] != "ok") | table[responses].isna().any(axis=1)]
+    dropped = [f"run {r.run} replicate {r.replicate} ({r.case_id}): {r.status}" for r in bad.itertuples()]
+    if dropped and not drop_failed:
+        raise ConfigError(f"{stage}: {len(dropped)} run(s) have no result, so the design is incomplete:\n  "
+                          + "\n  ".join(dropped) + "\nrerun with --retry-failed, or analyse without them with --drop-failed")
+    return table.drop(index=bad.index).reset_index(drop=True), dropped
+
+
+# --- the pipeline ------------------------------------------------------------------------
+
+
+def _factor(loaded: LoadedCampaign, name: str) -> doe.Factor:
+    return loaded.campaign.factor_spec(name).factor
+
+
+def _stage_done(store: Store, name: str, key: str) -> dict | None:
+    row = store.stage(name)
+    return row["result"] if row and row["status"] == "done" and row["inputs_hash"] == key else None
+
+
+def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | None = None,
+              on_stage: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run (or resume) the whole study; returns every stage's result."""
+    console = console or Console(stderr=True)
+    c = loaded.campaign
+    responses = list(c.responses)
+    names = [f.name for f in c.factors]
+    out: dict[str, Any] = {}
+    with Store(loaded.store_path) as store:
+        store.set_meta("campaign", {"name": c.name, "path": str(loaded.path), "campaign": c.model_dump(mode="json"),
+                                    "base_case": loaded.base_data})
+
+        # 1. screening -----------------------------------------------------------------
+        factors = [f.factor for f in c.factors]
+        if c.screening.design == "pb":
+            screen_design = doe.plackett_burman(factors, seed=c.screening.seed, randomize=c.screening.randomize)
+        else:
+            screen_design = doe.full_factorial(factors, seed=c.screening.seed, randomize=c.screening.randomize)
+        planned = design_cases(loaded, "screening", screen_design)
+        key = inputs_hash("screening", [p.case_id for p in planned], c.alpha, c.screening)
+        result = _stage_done(store, "screening", key)
+        if result is None:
+            run_stage_cases(loaded, store, "screening", planned, options, console)
+            if options.dry_run:
+                return {"dry_run": True}
+            table, dropped = stage_table(store, "screening", responses, options.drop_failed)
+            screens = {r: analysis.screening_anova(table, factors, r, alpha=c.alpha) for r in responses}
+            kept, reasons = keep_factors(screens, names, c.screening.keep, c.surface.min_factors, c.surface.max_factors)
+            result = {"design": screen_design.metadata(), "anova": {r: s.to_json() for r, s in screens.items()},
+                      "kept": kept, "reasons": reasons, "dropped": dropped,
+                      "fixed": {n: c.factor_spec(n).mid for n in names if n not in kept}}
+            store.save_stage("screening", key, "done", result)
+        out["screening"] = result
+        kept, fixed = result["kept"], result["fixed"]
+        console.print(f"screening: going on with {', '.join(kept)}; fixed at mid levels: "
+                      + (", ".join(f"{n} = {v:g}" for n, v in fixed.items()) or "none"), highlight=False)
+        if on_stage:
+            on_stage("screening")
+
+        # 2. optional climbing test ------------------------------------------------------
+        surface_factors = [_factor(loaded, n) for n in kept]
+        if c.steepest_ascent.enabled:
+            result = _steepest_ascent(loaded, store, options, console, kept, fixed, out["screening"])
+            out["steepest_ascent"] = result
+            if result.get("centre"):
+                centre = result["centre"]
+                surface_factors = [doe.Factor(f.name, centre[f.name] - f.half_range, centre[f.name] + f.half_range)
+                                   for f in surface_factors]
+
+        # 3. response surface ------------------------------------------------------------
+        s = c.surface
+        if s.design == "bbd" and len(surface_factors) >= 3:
+            surf_design = doe.box_behnken(surface_factors, center=s.center, seed=s.seed, randomize=s.randomize)
+        else:
+            surf_design = doe.central_composite(surface_factors, center=s.center, seed=s.seed, randomize=s.randomize)
+        planned = design_cases(loaded, "surface", surf_design, fixed=fixed)
+        key = inputs_hash("surface", [p.case_id for p in planned], s, c.alpha)
+        result = _stage_done(store, "surface", key)
+        if result is None:
+            run_stage_cases(loaded, store, "surface", planned, options, console)
+            if options.dry_run:
+                return {"dry_run": True}
+            table, dropped = stage_table(store, "surface", responses, options.drop_failed)
+            fits = {}
+            for r in responses:
+                full = analysis.fit_surface(table, surface_factors, r, model=s.model)
+                entry = {"full": full.to_json(), "equation_coded": full.equation("coded"),
+                         "equation_natural": full.equation("natural")}
+                if s.reduce:
+                    red = analysis.reduce_terms(full, alpha=c.alpha)
+                    entry.update(reduced=red.to_json(), reduced_equation_coded=red.equation("coded"),
+                                 reduced_equation_natural=red.equation("natural"))
+                fits[r] = entry
+            result = {"design": surf_design.metadata(), "fits": fits, "dropped": dropped,
+                      "factors": [{"name": f.name, "low": f.low, "high": f.high} for f in surface_factors]}
+            store.save_stage("surface", key, "done", result)
+        out["surface"] = result
+        if on_stage:
+            on_stage("surface")
+
+        # 4. desirability optimisation -------------------------------------------------
+        key = inputs_hash("optimize", out["surface"], c.optimize, c.responses)
+        result = _stage_done(store, "optimize", key)
+        if result is None:
+            table, _ = stage_table(store, "surface", responses, True)
+            models = _surface_models(table, surface_factors, responses, s.model, s.reduce, c.alpha)
+            bounds = _coded_bounds(surface_factors, c.optimize.widen)
+            optima = {}
+            goal = {r: desirability.Goal(r, "target", target=t) for r, t in c.responses.items()}
+            combos = {"all": responses} | ({f"{r} alone": [r] for r in responses} if len(responses) > 1 else {})
+            for label, rs in combos.items():
+                opt = desirability.optimize({r: models[r] for r in rs}, [goal[r] for r in rs], bounds_coded=bounds,
+                                            n_starts=c.optimize.n_starts, seed=c.optimize.seed,
+                                            n_alternatives=c.optimize.alternatives)
+                entry = opt.to_json()
+                # predictions of every response at this optimum (also those not optimised)
+                x = np.array([[opt.coded[f.name] for f in surface_factors]])
+                entry["predicted"] = {r: float(models[r].predict(x)[0]) for r in responses}
+                optima[label] = entry
+            result = {"optima": optima, "bounds_coded": {f.name: list(b) for f, b in zip(surface_factors, bounds)}}
+            store.save_stage("optimize", key, "done", result)
+        out["optimize"] = result
+        if on_stage:
+            on_stage("optimize")
+
+        # 5. verification runs ---------------------------------------------------------
+        optima = out["optimize"]["optima"]
+        labels = list(optima)
+        points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
+        planned = point_cases(loaded, "verify", points)
+        key = inputs_hash("verify", [p.case_id for p in planned], c.responses)
+        result = _stage_done(store, "verify", key)
+        if result is None:
+            run_stage_cases(loaded, store, "verify", planned, options, console)
+            if options.dry_run:
+                return {"dry_run": True}
+            table, dropped = stage_table(store, "verify", responses, True)
+            simulated = {}
+            for i, label in enumerate(labels, start=1):
+                rows = table[table["run"] == i]
+                if len(rows):
+                    simulated[label] = {r: float(rows[r].mean()) for r in responses}
+                    simulated[label]["plate_stress"] = float(rows["plate_stress"].mean())
+            result = {"points": dict(zip(labels, points)), "simulated": simulated, "dropped": dropped,
+                      "table": verification_table(optima, simulated, c.responses)}
+            store.save_stage("verify", key, "done", result)
+        out["verify"] = result
+        if on_stage:
+            on_stage("verify")
+    return out
+
+
+def _surface_models(table: pd.DataFrame, factors: list[doe.Factor], responses: list[str], model: str,
+                    reduce: bool, alpha: float) -> dict[str, analysis.SurfaceFit]:
+    fits = {}
+    for r in responses:
+        fit = analysis.fit_surface(table, factors, r, model=model)
+        fits[r] = analysis.reduce_terms(fit, alpha=alpha) if reduce else fit
+    return fits
+
+
+def _coded_bounds(factors: list[doe.Factor], widen: dict[str, tuple[float, float]]) -> list[tuple[float, float]]:
+    """Coded optimisation bounds: -1..+1, or the widened natural range in coded units."""
+    out = []
+    for f in factors:
+        if f.name in widen:
+            lo, hi = widen[f.name]
+            out.append((float(f.to_coded(lo)), float(f.to_coded(hi))))
+        else:
+            out.append((-1.0, 1.0))
+    return out
+
+
+def _steepest_ascent(loaded, store, options, console, kept, fixed, screening) -> dict[str, Any]:
+    """The climbing test: from the screening's first-order fit of the first response, step
+    along the path towards its target; the step whose simulated responses lie closest to
+    the targets (summed relative error) becomes the centre of the surface design."""
+    c = loaded.campaign
+    response, target = next(iter(c.responses.items()))
+    coeffs = screening["anova"][response]["coefficients"]
+    mean = coeffs.get("Intercept", coeffs.get("intercept", 0.0))
+    direction = 1.0 if target > mean else -1.0
+    grad = np.array([direction * coeffs.get(n, 0.0) for n in kept])
+    norm = float(np.linalg.norm(grad))
+    if norm == 0:
+        return {"skipped": "no gradient"}
+    unit = grad / norm
+    specs = [c.factor_spec(n) for n in kept]
+    points = []
+    for k in range(1, c.steepest_ascent.steps + 1):
+        coded = unit * c.steepest_ascent.step * k
+        points.append({**fixed, **{s.name: s.mid + x * 0.5 * (s.high - s.low) for s, x in zip(specs, coded)}})
+    planned = point_cases(loaded, "steepest_ascent", points)
+    key = inputs_hash("steepest_ascent", [p.case_id for p in planned])
+    done = _stage_done(store, "steepest_ascent", key)
+    if done is not None:
+        return done
+    run_stage_cases(loaded, store, "steepest_ascent", planned, options, console)
+    table, _ = stage_table(store, "steepest_ascent", list(c.responses), True)
+    best, best_err = None, math.inf
+    for i, point in enumerate(points, start=1):
+        rows = table[table["run"] == i]
+        if not len(rows):
+            continue
+        err = sum(abs(rows[r].mean() - t) / abs(t) for r, t in c.responses.items())
+        if err < best_err:
+            best, best_err = point, err
+    result = {"path": points, "centre": {n: best[n] for n in kept} if best else None, "error": best_err}
+    store.save_stage("steepest_ascent", key, "done", result)
+    return result
+
+
+def status(loaded: LoadedCampaign) -> dict[str, Any]:
+    """Where a campaign stands: stages done, cases per status (from the store alone)."""
+    if not loaded.store_path.exists():
+        return {"store": str(loaded.store_path), "stages": [], "cases": {}}
+    with Store(loaded.store_path) as store:
+        table = store.results_table()
+        counts = {}
+        if len(table):
+            for (stage, st), n in table.groupby(["stage", "status"]).size().items():
+                counts.setdefault(stage, {})[st] = int(n)
+        failures = [] if not len(table) else [
+            {"stage": r.stage, "run": r.run, "replicate": r.replicate, "case_id": r.case_id, "status": r.status,
+             "reason": r.reason} for r in table[~table["status"].isin(["ok", "pending"])].itertuples()]
+        return {"store": str(loaded.store_path), "stages": store.stages(), "cases": counts, "failures": failures}

@@ -1,0 +1,281 @@
+"""Campaign files and the pure planning of their cases.
+
+A campaign names a base case file, the factors (any numeric case-file field by its dotted
+name, with low/high levels in natural units), the screening and response-surface designs,
+the responses with their measured targets, the executor, and replicates (each design point
+runs over N packing seeds; they enter the analysis as real replicates).
+
+Everything here is pure: ``design_cases`` turns a design into validated ``Case`` objects
+(with their ids) without touching the disk; the pipeline in ``calibrate.py`` runs them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from orchestrator import config as cfg
+from orchestrator.design import Design, Factor
+from orchestrator.errors import ConfigError
+from orchestrator.render import case_id
+
+#: Seed offset between repeats of one design point (centre points), see design_cases.
+SEED_OFFSET_PER_REPEAT = 1000
+
+#: Index names a campaign can use as responses (keys of the indices JSON).
+RESPONSES = ("velocity", "dominant_frequency", "arrival_time", "whole_record_frequency")
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FactorSpec(_Section):
+    #: dotted case-file field, e.g. "soil.shear_modulus"
+    name: Annotated[str, Field(pattern=r"^[a-z_]+(\.[a-z_]+)+$")]
+    low: float
+    high: float
+    #: how figures and tables name it, e.g. "X2 shear modulus"
+    label: str | None = None
+    unit: str = ""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "FactorSpec":
+        if not self.low < self.high:
+            raise ValueError(f"factor {self.name}: low = {self.low} must be below high = {self.high}")
+        return self
+
+    @property
+    def factor(self) -> Factor:
+        return Factor(self.name, self.low, self.high)
+
+    @property
+    def mid(self) -> float:
+        return 0.5 * (self.low + self.high)
+
+
+class Screening(_Section):
+    design: Literal["pb", "factorial"] = "pb"
+    randomize: bool = True
+    seed: int = 1
+    #: a factor goes on if significant for "any" response, or only if for "all"
+    keep: Literal["any", "all"] = "any"
+
+
+class Surface(_Section):
+    design: Literal["bbd", "ccd"] = "bbd"
+    center: Annotated[int, Field(ge=1, le=20)] = 5
+    model: Literal["linear", "interaction", "quadratic"] = "quadratic"
+    reduce: bool = True
+    #: a Box-Behnken design needs 3 factors: fewer significant ones are topped up with the
+    #: next by contribution (printed and recorded)
+    min_factors: Annotated[int, Field(ge=2, le=7)] = 3
+    max_factors: Annotated[int, Field(ge=2, le=7)] = 3
+    randomize: bool = True
+    seed: int = 2
+
+
+class SteepestAscent(_Section):
+    enabled: bool = False
+    step: Annotated[float, Field(gt=0)] = 0.5
+    steps: Annotated[int, Field(ge=1, le=20)] = 4
+
+
+class Optimize(_Section):
+    #: natural ranges wider than the design, e.g. {"soil.restitution" = [0.3, 0.8]}
+    widen: dict[str, tuple[float, float]] = {}
+    n_starts: Annotated[int, Field(ge=1, le=500)] = 40
+    seed: int = 1
+    alternatives: Annotated[int, Field(ge=0, le=20)] = 4
+
+
+class Executor(_Section):
+    kind: Literal["local", "slurm"] = "local"
+    #: concurrent cases; default = cores / ranks_per_case
+    jobs: Annotated[int, Field(ge=1, le=1024)] | None = None
+    ranks_per_case: Annotated[int, Field(ge=1, le=1024)] = 1
+    timeout: Annotated[float, Field(gt=0)] = 1800.0
+    #: extra attempts of a failed case within one run
+    retries: Annotated[int, Field(ge=0, le=10)] = 0
+    #: Slurm settings (see docs/slurm.md), used when kind = "slurm"
+    slurm: dict[str, Any] = {}
+
+
+class Campaign(_Section):
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] = "campaign"
+    base_case: str
+    factors: list[FactorSpec]
+    #: measured targets, e.g. {velocity = 507, dominant_frequency = 18000}
+    responses: dict[str, float]
+    alpha: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    replicates: Annotated[int, Field(ge=1, le=50)] = 1
+    #: packing seeds of the replicates (default 1..replicates)
+    seeds: list[Annotated[int, Field(ge=0)]] | None = None
+    screening: Screening = Screening()
+    steepest_ascent: SteepestAscent = SteepestAscent()
+    surface: Surface = Surface()
+    optimize: Optimize = Optimize()
+    executor: Executor = Executor()
+
+    @field_validator("responses")
+    @classmethod
+    def _known_responses(cls, v: dict[str, float]) -> dict[str, float]:
+        unknown = sorted(set(v) - set(RESPONSES))
+        if unknown:
+            raise ValueError(f"unknown response(s) {unknown}; choose from {list(RESPONSES)}")
+        if not v:
+            raise ValueError("at least one response with its measured target is needed")
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Campaign":
+        names = [f.name for f in self.factors]
+        if len(set(names)) != len(names):
+            raise ValueError(f"factors: duplicate names in {names}")
+        if not 2 <= len(names) <= 11:
+            raise ValueError(f"factors: {len(names)} given; a 12-run screening takes 2 to 11")
+        if self.seeds is not None and len(self.seeds) != self.replicates:
+            raise ValueError(f"seeds: {len(self.seeds)} given for replicates = {self.replicates}")
+        for name in self.optimize.widen:
+            if name not in names:
+                raise ValueError(f"optimize.widen: {name!r} is not a factor")
+        return self
+
+    @property
+    def replicate_seeds(self) -> list[int]:
+        return list(self.seeds) if self.seeds is not None else list(range(1, self.replicates + 1))
+
+    def factor_spec(self, name: str) -> FactorSpec:
+        return next(f for f in self.factors if f.name == name)
+
+
+@dataclass(frozen=True)
+class LoadedCampaign:
+    """A validated campaign with its base case data (the raw TOML dict, paths resolved)."""
+
+    campaign: Campaign
+    path: Path
+    base_data: dict[str, Any]
+
+    @property
+    def store_path(self) -> Path:
+        return self.path.with_suffix(".sqlite")
+
+    @property
+    def workdir(self) -> Path:
+        return self.path.parent / f"{self.campaign.name}.runs"
+
+
+@dataclass(frozen=True)
+class PlannedCase:
+    """One run of a design: design point ``run`` (1-based, run order) and replicate seed."""
+
+    stage: str
+    run: int
+    replicate: int
+    seed: int
+    coded: dict[str, float]
+    natural: dict[str, float]
+    case: cfg.Case
+    case_id: str
+
+
+def _format_error(exc: ValidationError, source: str) -> str:
+    lines = [f"{source}: invalid campaign"]
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        value = err.get("input")
+        shown = "" if isinstance(value, (dict, list)) else f" = {value!r}"
+        lines.append(f"  {loc or '(campaign)'}{shown}: {msg}")
+    return "\n".join(lines)
+
+
+def load_campaign(path: Path, overrides: list[str] | None = None) -> LoadedCampaign:
+    """Read and validate a campaign and its base case; every design case is validated
+    later by ``design_cases`` before anything runs."""
+    path = Path(path).resolve()
+    data = cfg.read_toml(path)
+    try:
+        campaign = Campaign.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_error(exc, str(path))) from None
+    base_path = (path.parent / campaign.base_case).resolve()
+    base = cfg.read_toml(base_path)
+    if base.get("templates"):
+        base["templates"] = str((base_path.parent / base["templates"]).resolve())
+    base = cfg.apply_overrides(base, overrides or [])
+    cfg.case_from_dict(base, str(base_path))
+    for f in campaign.factors:
+        for level in (f.low, f.high):
+            _case_at(base, {f.name: level}, f"factor {f.name} = {level}")
+    return LoadedCampaign(campaign, path, base)
+
+
+def _case_at(base: dict[str, Any], values: dict[str, float], what: str) -> cfg.Case:
+    data = cfg.apply_overrides(base, [f"{name}={json.dumps(float(v))}" for name, v in values.items()])
+    try:
+        return cfg.case_from_dict(data, what)
+    except ConfigError as exc:
+        raise ConfigError(f"{what} gives an invalid case:\n{exc}") from None
+
+
+def design_cases(loaded: LoadedCampaign, stage: str, design: Design,
+                 fixed: dict[str, float] | None = None) -> list[PlannedCase]:
+    """Every (design point, replicate) of a design as a validated case. ``fixed`` holds
+    factors left out of this design, at their natural values."""
+    fixed = dict(fixed or {})
+    out = []
+    natural = design.natural
+    repeats: dict[tuple[float, ...], int] = {}
+    for i in range(design.runs):
+        coded = {n: float(design.coded[i, j]) for j, n in enumerate(design.names)}
+        nat = {n: float(natural[i, j]) for j, n in enumerate(design.names)}
+        # A repeated design point (the centre points) is a replicate only if its packing
+        # differs: DEM is deterministic, the same seed would give the same numbers and a
+        # pure error of zero. Each repeat gets its own seed offset.
+        key = tuple(np.round(design.coded[i], 9))
+        repeat = repeats.get(key, 0)
+        repeats[key] = repeat + 1
+        for r, base_seed in enumerate(loaded.campaign.replicate_seeds, start=1):
+            seed = base_seed + SEED_OFFSET_PER_REPEAT * repeat
+            values = {**fixed, **nat, "particles.seed": seed}
+            case = _case_at(loaded.base_data, values, f"{stage} run {i + 1} replicate {r}")
+            out.append(PlannedCase(stage, i + 1, r, seed, coded, {**fixed, **nat}, case, case_id(case)))
+    return out
+
+
+def point_cases(loaded: LoadedCampaign, stage: str, points: list[dict[str, float]]) -> list[PlannedCase]:
+    """Cases at given natural factor values (verification runs), every replicate."""
+    out = []
+    specs = {f.name: f for f in loaded.campaign.factors}
+    for i, values in enumerate(points, start=1):
+        coded = {n: (v - specs[n].mid) / (0.5 * (specs[n].high - specs[n].low)) for n, v in values.items() if n in specs}
+        for r, seed in enumerate(loaded.campaign.replicate_seeds, start=1):
+            case = _case_at(loaded.base_data, {**values, "particles.seed": seed}, f"{stage} point {i} replicate {r}")
+            out.append(PlannedCase(stage, i, r, seed, coded, dict(values), case, case_id(case)))
+    return out
+
+
+def inputs_hash(*parts: Any) -> str:
+    """Hash of a stage's inputs: a changed campaign restarts that stage, never reuses it."""
+    blob = json.dumps(parts, sort_keys=True, default=_jsonable)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, BaseModel):
+        return x.model_dump(mode="json")
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON-able: {type(x)}")

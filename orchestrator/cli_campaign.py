@@ -1,0 +1,102 @@
+"""``asdem calibrate``, ``status`` and ``export``: whole campaigns."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from orchestrator import calibrate as pipeline
+from orchestrator.campaign import load_campaign
+from orchestrator.errors import ConfigError
+from orchestrator.store import Store
+
+console = Console()
+
+
+def _verification(result: dict) -> Table:
+    table = Table(title="Verification: predicted vs simulated vs measured")
+    for col in ("optimum", "response", "predicted", "simulated", "measured", "error %"):
+        table.add_column(col, justify="right" if col not in ("optimum", "response") else "left")
+    for row in result["table"]:
+        fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
+        table.add_row(row["optimum"], row["response"], fmt(row["predicted"]), fmt(row["simulated"]),
+                      fmt(row["measured"]), fmt(row["error_pct"]))
+    return table
+
+
+def calibrate_cmd(
+    campaign_file: Path = typer.Argument(..., help="Campaign file (TOML)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan (cases to run, skip, retry) and run nothing."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Rerun cases that failed before."),
+    drop_failed: bool = typer.Option(False, "--drop-failed", help="Analyse without runs that failed (says which)."),
+    executor: Optional[str] = typer.Option(None, "--executor", help="local or slurm (overrides executor.kind)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", min=1, help="Concurrent local cases (default cores / ranks)."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write the HTML/Markdown report at the end."),
+) -> None:
+    """Run (or resume) the whole calibration study of a campaign.
+
+    Screening (Plackett-Burman, ANOVA, ranking) -> significant factors go on, others
+    fixed at mid levels -> optional steepest ascent -> Box-Behnken -> quadratic fits and
+    term reduction -> desirability optimisation (all targets together and each alone)
+    -> verification runs -> predicted vs simulated vs measured. Every case and stage is
+    stored in CAMPAIGN.sqlite beside the campaign file; rerunning the same command skips
+    what is done and resumes at the first unfinished stage.
+    """
+    if executor not in (None, "local", "slurm"):
+        raise ConfigError(f"--executor {executor!r}: choose local or slurm")
+    loaded = load_campaign(campaign_file)
+    options = pipeline.RunOptions(retry_failed=retry_failed, drop_failed=drop_failed, dry_run=dry_run,
+                                  executor=executor, jobs=jobs)
+    result = pipeline.calibrate(loaded, options, console=Console(stderr=True))
+    if dry_run:
+        return
+    console.print(_verification(result["verify"]))
+    if report:
+        from orchestrator.report import write_report
+
+        paths = write_report(loaded.store_path, loaded.path.parent / f"{loaded.campaign.name}.report")
+        console.print(f"report: {paths['html']} (figures beside it); summary: {paths['markdown']}")
+    console.print(f"results: {loaded.store_path} (asdem export {campaign_file} -o results.csv)")
+
+
+def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TOML).")) -> None:
+    """Show where a campaign stands: stages done, cases per status, failures and why."""
+    loaded = load_campaign(campaign_file)
+    st = pipeline.status(loaded)
+    console.print(f"store: {st['store']}")
+    table = Table(title="Stages")
+    table.add_column("stage")
+    table.add_column("status")
+    done = {s["name"]: s["status"] for s in st["stages"]}
+    for name in pipeline.STAGES:
+        counts = st["cases"].get(name, {})
+        cases = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+        table.add_row(name, done.get(name, "not started") + (f"  ({cases})" if cases else ""))
+    console.print(table)
+    for f in st.get("failures", []):
+        console.print(f"[red]{f['stage']} run {f['run']} rep {f['replicate']} {f['case_id']}: {f['status']}[/] {f['reason']}",
+                      highlight=False)
+
+
+def export_cmd(
+    campaign_file: Path = typer.Argument(..., help="Campaign file (TOML)."),
+    out: Path = typer.Option(..., "-o", "--out", help="results.csv or results.parquet"),
+) -> None:
+    """Export the campaign's results table (every design point and its result) to CSV or parquet."""
+    loaded = load_campaign(campaign_file)
+    if not loaded.store_path.exists():
+        raise ConfigError(f"{loaded.store_path}: no results yet (run asdem calibrate first)")
+    if out.suffix not in (".csv", ".parquet"):
+        raise ConfigError(f"--out {out}: use a .csv or .parquet file name")
+    with Store(loaded.store_path) as store:
+        typer.echo(str(store.export(out)))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("calibrate")(calibrate_cmd)
+    app.command("status")(status_cmd)
+    app.command("export")(export_cmd)

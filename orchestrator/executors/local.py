@@ -1,0 +1,71 @@
+"""The local executor: a bounded pool of LIGGGHTS runs on this machine.
+
+Each case runs in its own directory (``launch.run_case``); at most ``jobs`` at once, so
+``jobs x ranks_per_case`` never exceeds the cores unless the user asks for it. Results come
+back to the caller's thread (the store is written from one thread only).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+from orchestrator import launch
+from orchestrator.executors.base import OnCaseFinished, evaluate
+from orchestrator.models import RunRecord
+
+#: statuses worth another attempt (a missing binary or bad output will not improve)
+RETRYABLE = ("failed", "timeout", "lost-particles")
+
+
+def default_jobs(ranks_per_case: int = 1) -> int:
+    """Cores / ranks per case, at least 1."""
+    return max(1, (os.cpu_count() or 1) // max(1, ranks_per_case))
+
+
+@dataclass
+class LocalExecutor:
+    jobs: int | None = None
+    ranks_per_case: int = 1
+    timeout: float = 1800.0
+    retries: int = 0
+    name: str = "local"
+
+    def _run_one(self, case_dir: Path) -> tuple[RunRecord, dict | None]:
+        for attempt in range(self.retries + 1):
+            record = launch.run_case(case_dir, timeout=self.timeout, np=self.ranks_per_case)
+            record, indices = evaluate(case_dir, record)
+            if record.status not in RETRYABLE:
+                break
+        return record, indices
+
+    def run(self, case_dirs: Sequence[Path], on_finished: OnCaseFinished,
+            on_started: Callable[[Path], None] | None = None) -> None:
+        """Run every case; call ``on_finished`` in this thread as each ends."""
+        jobs = self.jobs or default_jobs(self.ranks_per_case)
+        pending = list(case_dirs)
+        with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="asdem-case") as pool:
+            running: dict[Future, Path] = {}
+            try:
+                while pending or running:
+                    while pending and len(running) < jobs:
+                        case_dir = pending.pop(0)
+                        if on_started:
+                            on_started(case_dir)
+                        running[pool.submit(self._run_one, case_dir)] = case_dir
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        case_dir = running.pop(fut)
+                        record, indices = fut.result()
+                        on_finished(case_dir, record, indices)
+            except BaseException:
+                # Ctrl-C: let the running cases be killed with us (launch kills their
+                # process groups on the way out); queued ones never start
+                pending.clear()
+                for fut in running:
+                    fut.cancel()
+                launch.kill_running()
+                raise

@@ -95,7 +95,7 @@ def run_cmd(
             + (f"\n  first error line: {record.error_line}" if record.error_line else "")
             + f"\n  case directory: {directory}\n  last log lines:\n{record.log_tail}",
             case_dir=directory, returncode=record.returncode, error_line=record.error_line, reason=record.status)
-    from orchestrator.indices import case_indices
+    from orchestrator.signals import case_indices
 
     indices = case_indices(directory)
     result.update(indices.to_json())

@@ -201,6 +201,17 @@ class Indices(_Section):
     model_config = ConfigDict(extra="allow", frozen=True)
     picker: str | None = None
 
+    @model_validator(mode="after")
+    def _known_settings(self) -> "Indices":
+        # refuse a bad picker or setting now, not after LIGGGHTS has run for hours
+        from orchestrator.indices import IndexSettings
+
+        try:
+            IndexSettings.from_mapping(self.model_dump(exclude_none=True))
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
 
 class Execution(_Section):
     #: MPI ranks for this case (1 = plain ``liggghts``)
@@ -330,15 +341,20 @@ def physics_problems(case: Case) -> list[str]:
 
     box, parts = case.box, case.particles
     d_max = 2 * parts.max_radius
-    for name, size in (("box.thickness", box.thickness), ("box.length", box.length)):
+    for name, size in (("box.thickness", box.thickness), ("box.length", box.length), ("box.height", box.height)):
         if size < 2 * d_max:
             out.append(f"{name} = {size:g} m cannot hold particles of diameter {d_max:g} m "
                        f"(needs >= {2 * d_max:g} m: two diameters)")
     region = insertion_region(case)
     region_volume = math.prod(hi - lo for lo, hi in region)
-    if region_volume <= 0:
-        out.append(f"box.height = {box.height:g} m leaves no room to insert particles")
-    elif parts.count is not None:
+    # all_in yes: a particle must fit whole inside the insertion region, on every axis
+    axes = (f"box.thickness = {box.thickness:g} m", f"box.length = {box.length:g} m",
+            f"box.height = {box.height:g} m with box.fill_height_fraction = {box.fill_height_fraction:g}")
+    cramped = [axis for axis, (lo, hi) in zip(axes, region) if hi - lo < d_max]
+    for axis in cramped:
+        out.append(f"{axis} leaves no room to insert particles of diameter {d_max:g} m "
+                   f"(the insertion region keeps {1.1 * parts.max_radius:g} m off the walls)")
+    if not cramped and parts.count is not None:
         fraction = parts.count * mean_particle_volume(parts) / region_volume
         if fraction > MAX_PACKING_FRACTION:
             out.append(f"particles.count = {parts.count} needs a volume fraction {fraction:.2f} of the "

@@ -41,6 +41,7 @@ class RunOptions:
     executor: str | None = None  # overrides the campaign's executor.kind
     jobs: int | None = None
     live_progress: bool | None = None
+    until: str | None = None  # stop after this stage (e.g. "screening")
 
 
 @dataclass(frozen=True)
@@ -263,6 +264,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
                       + (", ".join(f"{n} = {v:g}" for n, v in fixed.items()) or "none"), highlight=False)
         if on_stage:
             on_stage("screening")
+        if options.until == "screening":
+            return out
 
         # 2. optional climbing test ------------------------------------------------------
         surface_factors = [_factor(loaded, n) for n in kept]
@@ -304,6 +307,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         out["surface"] = result
         if on_stage:
             on_stage("surface")
+        if options.until == "surface":
+            return out
 
         # 4. desirability optimisation -------------------------------------------------
         key = inputs_hash("optimize", out["surface"], c.optimize, c.responses)
@@ -329,6 +334,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         out["optimize"] = result
         if on_stage:
             on_stage("optimize")
+        if options.until == "optimize":
+            return out
 
         # 5. verification runs ---------------------------------------------------------
         optima = out["optimize"]["optima"]
@@ -354,6 +361,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         out["verify"] = result
         if on_stage:
             on_stage("verify")
+        if options.until == "verify":
+            return out
     return out
 
 

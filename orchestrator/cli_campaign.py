@@ -36,6 +36,7 @@ def calibrate_cmd(
     executor: Optional[str] = typer.Option(None, "--executor", help="local or slurm (overrides executor.kind)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", min=1, help="Concurrent local cases (default cores / ranks)."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write the HTML/Markdown report at the end."),
+    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: screening, surface, optimize or verify."),
 ) -> None:
     """Run (or resume) the whole calibration study of a campaign.
 
@@ -46,13 +47,15 @@ def calibrate_cmd(
     stored in CAMPAIGN.sqlite beside the campaign file; rerunning the same command skips
     what is done and resumes at the first unfinished stage.
     """
+    if until not in (None, *pipeline.STAGES):
+        raise ConfigError(f"--until {until!r}: choose one of {', '.join(pipeline.STAGES)}")
     if executor not in (None, "local", "slurm"):
         raise ConfigError(f"--executor {executor!r}: choose local or slurm")
     loaded = load_campaign(campaign_file)
     options = pipeline.RunOptions(retry_failed=retry_failed, drop_failed=drop_failed, dry_run=dry_run,
-                                  executor=executor, jobs=jobs)
+                                  executor=executor, jobs=jobs, until=until)
     result = pipeline.calibrate(loaded, options, console=Console(stderr=True))
-    if dry_run:
+    if dry_run or "verify" not in result:
         return
     console.print(_verification(result["verify"]))
     if report:

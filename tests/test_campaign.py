@@ -1,0 +1,249 @@
+"""The campaign file, the planner and the whole pipeline with a fake launcher (no LIGGGHTS).
+
+The fake launcher gives each case indices from a known function of its parameters, so the
+pipeline's decisions can be checked against the truth: the screening must keep the
+factors that matter, the optimum must hit the targets.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import calibrate as pipeline
+from orchestrator.campaign import SEED_OFFSET_PER_REPEAT, design_cases, load_campaign
+from orchestrator.design import Factor, box_behnken, plackett_burman
+from orchestrator.errors import ConfigError
+from orchestrator.models import RunRecord
+from orchestrator.store import Store
+
+REPO = Path(__file__).resolve().parent.parent
+SMOKE = REPO / "cases" / "smoke.toml"
+
+FACTORS = {
+    "soil.poisson_ratio": (0.05, 0.45),
+    "soil.shear_modulus": (5e8, 2.5e9),
+    "soil.density": (1650, 3650),
+    "soil.restitution": (0.3, 0.7),
+    "soil.friction": (0.3, 0.7),
+    "soil.rolling_friction": (0.15, 0.35),
+}
+
+
+def write_campaign(tmp_path: Path, extra: str = "", factors: dict | None = None) -> Path:
+    lines = [f'name = "fake"', f'base_case = "{SMOKE}"',
+             "responses = { velocity = 470.0, dominant_frequency = 10500.0 }", extra]
+    for name, (lo, hi) in (factors or FACTORS).items():
+        lines += ["[[factors]]", f'name = "{name}"', f"low = {lo}", f"high = {hi}"]
+    path = tmp_path / "fake.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def coded(params: dict, name: str) -> float:
+    lo, hi = FACTORS[name]
+    section, key = name.split(".")
+    return (params[section][key] - (lo + hi) / 2) / ((hi - lo) / 2)
+
+
+def truth(params: dict) -> dict[str, float]:
+    """Velocity rises with G and nu (as in METHOD.md), frequency with G, falls with restitution."""
+    g, nu, e = (coded(params, n) for n in ("soil.shear_modulus", "soil.poisson_ratio", "soil.restitution"))
+    seed = params["particles"]["seed"]
+    wobble = 0.5 * np.sin(seed)  # a small, deterministic packing effect per seed
+    return {"velocity": 420 + 80 * g + 30 * nu - 12 * g * g + wobble,
+            "dominant_frequency": 10000 + 1500 * g - 600 * e + 200 * e * e + 10 * wobble}
+
+
+class FakeExecutor:
+    """Stands in for the local pool: a 'run' is reading case.json and applying truth()."""
+
+    name = "fake"
+
+    def __init__(self, fail: set[int] | None = None) -> None:
+        self.ran: list[str] = []
+        self.fail = fail or set()
+
+    def run(self, case_dirs, on_finished, on_started=None):
+        for d in case_dirs:
+            meta = json.loads((Path(d) / "case.json").read_text())
+            self.ran.append(meta["case_id"])
+            if on_started:
+                on_started(d)
+            if len(self.ran) in self.fail:
+                on_finished(d, RunRecord(meta["case_id"], "failed", "injected failure", 0.1, 1, "ERROR: boom"), None)
+                continue
+            idx = truth(meta["parameters"])
+            idx["flags"] = []
+            on_finished(d, RunRecord(meta["case_id"], "ok", "finished", 0.1, 0,
+                                     packing={"plate_stress": 1e6, "compression_ratio": 0.12}), idx)
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    ex = FakeExecutor()
+    monkeypatch.setattr(pipeline, "make_executor", lambda *a, **k: ex)
+    return ex
+
+
+def test_pipeline_finds_the_factors_that_matter_and_hits_the_targets(tmp_path, fake):
+    path = write_campaign(tmp_path)
+    loaded = load_campaign(path)
+    out = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False))
+    assert set(out["screening"]["kept"]) == {"soil.poisson_ratio", "soil.shear_modulus", "soil.restitution"}
+    assert out["screening"]["fixed"] == {"soil.density": 2650.0, "soil.friction": 0.5, "soil.rolling_friction": 0.25}
+    # 12 screening + 17 surface (3 factors, 5 centre points: each its own seed) + 3 verify
+    assert len(fake.ran) == 12 + 17 + 3
+    both = {r["response"]: r for r in out["verify"]["table"] if r["optimum"] == "all"}
+    assert both["velocity"]["error_pct"] < 1.0
+    assert both["dominant_frequency"]["error_pct"] < 1.0
+    # the fits recover the true quadratic coefficient of G in the velocity
+    coeffs = out["surface"]["fits"]["velocity"]["full"]["coefficients"]
+    assert coeffs["soil.shear_modulus"] == pytest.approx(80, abs=1.0)
+
+
+def test_rerun_skips_finished_cases_and_stages(tmp_path, fake):
+    loaded = load_campaign(write_campaign(tmp_path))
+    first = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False))
+    n = len(fake.ran)
+    second = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False))
+    assert len(fake.ran) == n  # nothing ran again
+    assert second["verify"]["table"] == first["verify"]["table"]
+
+
+def test_changed_campaign_makes_new_cases_never_reuses_stale_results(tmp_path, fake):
+    loaded = load_campaign(write_campaign(tmp_path))
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    before = set(fake.ran)
+    changed = dict(FACTORS, **{"soil.shear_modulus": (6e8, 2.5e9)})
+    loaded2 = load_campaign(write_campaign(tmp_path, factors=changed))
+    pipeline.calibrate(loaded2, pipeline.RunOptions(live_progress=False, until="screening"))
+    new = fake.ran[len(before):]
+    # only the runs at the low shear modulus changed; the others are the very same cases
+    assert len(new) == 6 and not set(new) & before
+    with Store(loaded2.store_path) as store:
+        table = store.results_table("screening")
+    assert sorted(table["soil.shear_modulus"].unique()) == [6e8, 2.5e9]
+
+
+def test_missing_runs_are_refused_unless_dropped(tmp_path, monkeypatch):
+    ex = FakeExecutor(fail={3})
+    monkeypatch.setattr(pipeline, "make_executor", lambda *a, **k: ex)
+    loaded = load_campaign(write_campaign(tmp_path))
+    with pytest.raises(ConfigError, match=r"(?s)1 run\(s\) have no result.*failed.*--drop-failed"):
+        pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    out = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening", drop_failed=True))
+    assert len(out["screening"]["dropped"]) == 1
+    # the failed case is not rerun unless asked
+    assert len(ex.ran) == 12
+    ex.fail = set()
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening", retry_failed=True))
+    assert len(ex.ran) == 13
+
+
+def test_dry_run_runs_nothing(tmp_path, fake, capsys):
+    loaded = load_campaign(write_campaign(tmp_path))
+    assert pipeline.calibrate(loaded, pipeline.RunOptions(dry_run=True, live_progress=False)) == {"dry_run": True}
+    assert fake.ran == []
+    assert not (loaded.workdir / "cases").exists()
+
+
+def test_plan_cases_sorts_by_stored_result():
+    from orchestrator.store import ResultRow
+
+    loaded = None  # plan_cases needs only ids
+    planned = [type("P", (), {"case_id": cid})() for cid in ("a", "b", "c", "a")]
+    results = {"a": ResultRow("a", "ok", "", 1, {}, {}), "b": ResultRow("b", "timeout", "", 1, None, {})}
+    plan = pipeline.plan_cases(planned, results, retry_failed=False)
+    assert [p.case_id for p in plan.skip] == ["a"]
+    assert [p.case_id for p in plan.failed] == ["b"]
+    assert [p.case_id for p in plan.run] == ["c"]
+    plan = pipeline.plan_cases(planned, results, retry_failed=True)
+    assert [p.case_id for p in plan.retry] == ["b"]
+    del loaded
+
+
+def test_centre_points_get_distinct_seeds(tmp_path):
+    loaded = load_campaign(write_campaign(tmp_path))
+    factors = [Factor("soil.poisson_ratio", 0.05, 0.45), Factor("soil.shear_modulus", 5e8, 2.5e9),
+               Factor("soil.restitution", 0.3, 0.7)]
+    cases = design_cases(loaded, "surface", box_behnken(factors, center=5))
+    centre = [c for c in cases if all(v == 0 for v in c.coded.values())]
+    assert len(centre) == 5
+    assert sorted(c.seed for c in centre) == [1 + SEED_OFFSET_PER_REPEAT * k for k in range(5)]
+    assert len({c.case_id for c in cases}) == 17
+
+
+def test_replicates_run_every_point_over_each_seed(tmp_path):
+    loaded = load_campaign(write_campaign(tmp_path, extra="replicates = 2\nseeds = [7, 8]"))
+    cases = design_cases(loaded, "screening", plackett_burman([f for f in (Factor(n, *FACTORS[n]) for n in FACTORS)]))
+    assert len(cases) == 24
+    assert {c.seed % SEED_OFFSET_PER_REPEAT for c in cases} == {7, 8}
+
+
+def test_keep_factors_tops_up_and_trims():
+    class S:
+        def __init__(self, sig, contrib):
+            self._sig, self.contribution_pct = sig, contrib
+
+        def significant(self):
+            return self._sig
+
+    names = ["a", "b", "c", "d"]
+    screens = {"v": S(["a"], {"a": 50, "b": 30, "c": 5, "d": 1}), "f": S([], {"a": 10, "b": 1, "c": 20, "d": 0})}
+    kept, reasons = pipeline.keep_factors(screens, names, "any", 3, 3)
+    assert kept == ["a", "b", "c"]
+    assert "significant for v" in reasons["a"] and "kept to reach" in reasons["b"]
+    kept, _ = pipeline.keep_factors({"v": S(names, {"a": 4, "b": 3, "c": 2, "d": 1})}, names, "any", 2, 2)
+    assert kept == ["a", "b"]
+
+
+def test_verification_table_relative_errors():
+    rows = pipeline.verification_table({"all": {"predicted": {"velocity": 500.0}}},
+                                       {"all": {"velocity": 520.0}}, {"velocity": 507.0})
+    assert rows[0]["error_pct"] == pytest.approx(abs(520 - 507) / 507 * 100)
+    assert rows[0]["predicted_error_pct"] == pytest.approx(7 / 507 * 100)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("replicates = 0", "replicates"),
+    ('[executor]\nkind = "cloud"', "executor.kind"),
+    ("bogus = 1", "bogus"),
+])
+def test_bad_campaign_is_refused_naming_the_field(tmp_path, extra, message):
+    with pytest.raises(ConfigError, match=message):
+        load_campaign(write_campaign(tmp_path, extra=extra))
+
+
+def test_factor_that_is_not_a_case_field_is_refused(tmp_path):
+    path = write_campaign(tmp_path, factors={"soil.stiffness": (1, 2), "soil.density": (1650, 3650)})
+    with pytest.raises(ConfigError, match="soil.stiffness"):
+        load_campaign(path)
+
+
+def test_factor_level_that_breaks_the_case_is_refused(tmp_path):
+    path = write_campaign(tmp_path, factors={"soil.poisson_ratio": (0.1, 0.6), "soil.density": (1650, 3650)})
+    with pytest.raises(ConfigError, match=r"soil.poisson_ratio = 0.6"):
+        load_campaign(path)
+
+
+def test_unknown_response_is_refused(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(textwrap.dedent(f"""
+        base_case = "{SMOKE}"
+        responses = {{ loudness = 3 }}
+        [[factors]]
+        name = "soil.density"
+        low = 1650
+        high = 3650
+        [[factors]]
+        name = "soil.friction"
+        low = 0.3
+        high = 0.7
+    """))
+    with pytest.raises(ConfigError, match="loudness"):
+        load_campaign(path)

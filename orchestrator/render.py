@@ -61,6 +61,10 @@ def template_search_path(user_dir: str | Path | None = None) -> list[Path]:
 
 def _deck_value(value: Any) -> Any:
     """Every ``{{ }}`` in a deck goes through here."""
+    if isinstance(value, jinja2.Undefined):
+        # finalize sees StrictUndefined before it is printed: raise its own error, which
+        # names the missing variable, instead of a vague refusal
+        value._fail_with_undefined_error()
     if isinstance(value, bool):
         raise ConfigError(f"template bug: boolean {value!r} printed into a deck")
     if isinstance(value, int):

@@ -1,0 +1,282 @@
+"""Rendering: golden decks, the injection guard, StrictUndefined, the template search path,
+the case id, and the CLI's render / templates export.
+
+Golden files: ``ASDEM_UPDATE_GOLDEN=1 pytest tests/test_render.py`` rewrites
+tests/data/golden/smoke/ from the current templates; review the diff before committing.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from orchestrator import config as cfg
+from orchestrator import render
+from orchestrator.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parent.parent
+SMOKE = ROOT / "cases" / "smoke.toml"
+GOLDEN = Path(__file__).resolve().parent / "data" / "golden" / "smoke"
+GOLDEN_FILES = ["in.packing", "in.wave_reference", "in.wave_excited"]
+EVIL = "epsd2\nshell rm -rf /"
+
+
+def smoke(overrides: list[str] | None = None) -> cfg.Case:
+    return cfg.load_case(SMOKE, overrides or [])
+
+
+def decks(deck: render.Deck) -> str:
+    return "\n".join(deck.files[name] for name in GOLDEN_FILES)
+
+
+# --- golden files -----------------------------------------------------------------------
+
+
+@pytest.mark.skipif(os.environ.get("ASDEM_UPDATE_GOLDEN") != "1", reason="set ASDEM_UPDATE_GOLDEN=1 to regenerate")
+def test_regenerate_golden():
+    deck = render.render_case(smoke())
+    GOLDEN.mkdir(parents=True, exist_ok=True)
+    for name in GOLDEN_FILES:
+        (GOLDEN / name).write_text(deck.files[name])
+    (GOLDEN / "case_id").write_text(deck.case_id + "\n")
+
+
+@pytest.mark.parametrize("name", GOLDEN_FILES)
+def test_smoke_decks_match_golden(name):
+    deck = render.render_case(smoke())
+    expected = (GOLDEN / name).read_text()
+    assert deck.files[name] == expected, (
+        f"{name} differs from tests/data/golden/smoke/{name}; if the change is intended, "
+        "rerun with ASDEM_UPDATE_GOLDEN=1 and review the diff")
+
+
+def test_smoke_case_id_matches_golden():
+    assert render.render_case(smoke()).case_id == (GOLDEN / "case_id").read_text().strip()
+
+
+def test_rendered_smoke_deck_content():
+    deck = render.render_case(smoke())
+    for name in GOLDEN_FILES:
+        text = deck.files[name]
+        # steel's E = 1.975e11 Pa > 1e9: LIGGGHTS needs hard_particles
+        assert "\nhard_particles  yes\n" in text
+        # never split the domain along the height
+        assert "\nprocessors      * * 1\n" in text
+        assert "rolling_friction epsd2" in text
+        # soil E = 2 * 1.4e9 * 1.3
+        assert "youngsModulus peratomtype 3640000000 197500000000 198000000000" in text
+    assert "wiggle amplitude 0. 1e-05 0. period 2.5e-05" in deck.files["in.wave_excited"]
+    assert "wiggle amplitude 0. 0 0. period 2.5e-05" in deck.files["in.wave_reference"]
+    assert deck.stages == GOLDEN_FILES
+    assert set(deck.files) == set(GOLDEN_FILES) | {f"meshes/{m}.stl" for m in ("box", "exciter", "receiver", "plate")}
+
+
+def test_soft_materials_need_no_hard_particles():
+    soft = {"shear_modulus": 1e8, "poisson_ratio": 0.25, "density": 7000}
+    case = cfg.case_from_dict({"soil": {"shear_modulus": 1e8}, "steel": soft, "pzt": soft,
+                               "protocol": {"fill_time_step": 1e-6}})
+    text = decks(render.render_case(case))
+    assert "hard_particles" not in text.replace("# some Young", "")
+    assert "processors      * * 1" in text
+
+
+def test_variants_render():
+    # size distribution + count, smooth excitation, no rolling friction, VTK
+    # the smoke file gives a radius and a volume fraction: replace the whole section
+    data = cfg.read_toml(SMOKE)
+    data["particles"] = {"size_distribution": [{"radius": 0.001, "fraction": 1}, {"radius": 0.0008, "fraction": 1}],
+                         "count": 1500, "seed": 3}
+    data["excitation"]["shape"] = "smooth"
+    data["contacts"] = {"rolling_model": "off"}
+    data["output"] = {"vtk": True}
+    case = cfg.case_from_dict(data)
+    deck = render.render_case(case)
+    pack = deck.files["in.packing"]
+    assert "particledistribution/discrete" in pack and " pts1 0.5 pts2 0.5" in pack
+    assert "particles_in_region 1500" in pack and "volumefraction_region" not in pack
+    assert "rolling_friction" not in pack.split("coefficientRollingFriction")[1]
+    assert "dump            dpart all custom/vtk" in pack and "mesh/vtk" in pack
+    exc = deck.files["in.wave_excited"]
+    assert "linear/variable v_zero v_vexc v_zero" in exc and "wiggle" not in exc
+    assert "custom/vtk" in exc
+
+
+# --- the injection guard ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("override", [
+    # TOML "\n" is a newline in the value
+    'name="smoke\\nshell echo pwned"',
+    'templates="x\\nshell echo pwned"',
+    'indices.picker="threshold\\nshell echo pwned"',
+    'contacts.rolling_model="epsd2\\nshell echo pwned"',
+    'excitation.shape="sine\\nshell echo pwned"',
+    'indices.baseline="mean\\nshell echo pwned"',
+    'name="smoke shell"',
+    'indices.picker="shell"',
+    'contacts.rolling_model="shell"',
+])
+def test_strings_with_newlines_or_commands_refused_at_load(override):
+    data = cfg.apply_overrides(cfg.read_toml(SMOKE), [override])
+    with pytest.raises(ConfigError):
+        cfg.case_from_dict(data)
+
+
+def test_no_case_string_reaches_a_deck(tmp_path):
+    # every free string field set to something valid but recognisable
+    tdir = tmp_path / "my_templates_dir"
+    tdir.mkdir()
+    data = cfg.read_toml(SMOKE)
+    data["name"] = "zz-unique-name"
+    data["templates"] = str(tdir)
+    data["indices"] = {"picker": "first_extremum", "baseline": "linear"}
+    text = decks(render.render_case(cfg.case_from_dict(data)))
+    for s in ("zz-unique-name", "my_templates_dir", "first_extremum"):
+        assert s not in text
+    assert "shell" not in text.replace("shell           mkdir post", "")
+
+
+def test_finalize_refuses_strings_that_bypass_validation():
+    # model_construct skips validation: the Jinja finalize guard is the last line
+    case = smoke()
+    evil = case.model_copy(update={"contacts": cfg.Contacts.model_construct(
+        rolling_model=EVIL, soil_steel=case.contacts.soil_steel, soil_pzt=case.contacts.soil_pzt)})
+    with pytest.raises(ConfigError, match="refusing to write"):
+        render.render_case(evil)
+    assert render._deck_value("epsd2") == "epsd2"
+    assert render._deck_value(3) == "3" and render._deck_value(1.5e-7) == "1.5e-07"
+    for bad in ("a b", "x\ny", "a;b", "$(shell)", "", None, True, float("nan"), float("inf"), [1]):
+        with pytest.raises(ConfigError):
+            render._deck_value(bad)
+
+
+# --- template search path and StrictUndefined -------------------------------------------
+
+
+def test_user_template_dir_searched_first(tmp_path):
+    (tmp_path / "partials").mkdir()
+    setup = (render.packaged_template_dir() / "partials" / "setup.j2").read_text()
+    (tmp_path / "partials" / "setup.j2").write_text("# USER SETUP OVERRIDE\n" + setup)
+    base = decks(render.render_case(smoke()))
+    user = decks(render.render_case(smoke([f'templates="{tmp_path}"'])))
+    assert "USER SETUP OVERRIDE" not in base
+    assert user.count("USER SETUP OVERRIDE") == 3  # one per deck, the rest from the package
+    assert user.replace("# USER SETUP OVERRIDE\n", "") == base
+
+
+def test_asdem_templates_env_read_at_call_time(tmp_path, monkeypatch):
+    (tmp_path / "partials").mkdir()
+    (tmp_path / "partials" / "setup.j2").write_text("# ENV SETUP\n" + (
+        render.packaged_template_dir() / "partials" / "setup.j2").read_text())
+    monkeypatch.setenv("ASDEM_TEMPLATES", str(tmp_path))
+    assert "# ENV SETUP" in render.render_case(smoke()).files["in.packing"]
+    monkeypatch.delenv("ASDEM_TEMPLATES")
+    assert "# ENV SETUP" not in render.render_case(smoke()).files["in.packing"]
+
+
+def test_missing_user_template_dir(tmp_path):
+    with pytest.raises(ConfigError, match="no such template directory"):
+        render.render_case(smoke([f'templates="{tmp_path / "nope"}"']))
+
+
+def test_missing_variable_is_an_error(tmp_path):
+    (tmp_path / "packing.liggghts.j2").write_text("timestep {{ fill.dt }}\nrun {{ fill.no_such_number }}\n")
+    with pytest.raises(ConfigError, match="no_such_number"):
+        render.render_case(smoke([f'templates="{tmp_path}"']))
+    (tmp_path / "packing.liggghts.j2").write_text("run {{ undefined_top_level }}\n")
+    with pytest.raises(ConfigError, match="undefined_top_level"):
+        render.render_case(smoke([f'templates="{tmp_path}"']))
+
+
+def test_boolean_printed_into_a_deck_is_a_template_bug(tmp_path):
+    (tmp_path / "packing.liggghts.j2").write_text("hard_particles {{ hard_particles }}\n")
+    with pytest.raises(ConfigError, match="boolean"):
+        render.render_case(smoke([f'templates="{tmp_path}"']))
+
+
+# --- case id ----------------------------------------------------------------------------
+
+
+def test_case_id_stable():
+    a, b = render.case_id(smoke()), render.case_id(smoke())
+    assert a == b and len(a) == 16
+    assert render.render_case(smoke()).case_id == a
+
+
+@pytest.mark.parametrize("override", [
+    "soil.shear_modulus=1.5e9", "soil.poisson_ratio=0.31", "soil.density=2651", "soil.restitution=0.51",
+    "soil.friction=0.51", "soil.rolling_friction=0.26", "steel.shear_modulus=8e10", "pzt.density=7901",
+    "contacts.rolling_model=epsd", "contacts.soil_pzt={restitution=0.5, friction=0.41, rolling_friction=0.04}",
+    "particles.seed=2", "particles.radius=0.00099", "particles.volume_fraction=0.34",
+    "box.length=0.051", "box.height=0.051", "box.thickness=0.017", "box.fill_height_fraction=0.8",
+    "protocol.compression_ratio=0.1", "protocol.plate_speed=0.4", "protocol.fill_duration=0.05",
+    "protocol.hold_duration=0.004", "protocol.fill_time_step=8e-7", "protocol.wave_time_step=5e-8",
+    "protocol.record_length=5e-4", "protocol.baseline=3e-5",
+    "excitation.amplitude=2e-5", "excitation.frequency=20000", "excitation.cycles=2", "excitation.shape=smooth",
+    "receiver.sampling_interval=2e-7",
+])
+def test_case_id_changes_with_physics(override):
+    assert render.case_id(smoke([override])) != render.case_id(smoke())
+
+
+@pytest.mark.parametrize("override", ["execution.np=2", "execution.timeout=60", 'name="other"'])
+def test_case_id_ignores_execution_and_name(override, tmp_path):
+    assert render.case_id(smoke([override])) == render.case_id(smoke())
+
+
+def test_case_id_ignores_template_dir(tmp_path):
+    assert render.case_id(smoke([f'templates="{tmp_path}"'])) == render.case_id(smoke())
+
+
+def test_case_json_contents():
+    deck = render.render_case(smoke(["execution.np=2"]))
+    j = deck.case_json
+    assert j["case_id"] == deck.case_id and j["name"] == "smoke"
+    assert j["execution"]["np"] == 2
+    assert j["derived"]["youngs_modulus"]["soil"] == pytest.approx(3.64e9)
+    assert j["derived"]["hard_particles"] is True
+    assert j["wave"] == render.wave_meta(smoke())
+    assert j["wave"]["dt"] == 1e-7 and j["wave"]["path_length"] == 0.05
+    assert j["records"] == render.RECORD_FILES
+
+
+# --- CLI: nothing written on bad input; templates export --------------------------------
+
+
+def asdem(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_render_cli_writes_nothing_for_a_bad_case(tmp_path):
+    out = tmp_path / "case"
+    r = asdem("render", str(SMOKE), "-o", str(out), "--set", "soil.poisson_ratio=0.5", cwd=tmp_path)
+    assert r.returncode == 2
+    assert "soil.poisson_ratio = 0.5" in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_render_cli_writes_a_case_dir(tmp_path):
+    out = tmp_path / "case"
+    r = asdem("render", str(SMOKE), "-o", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert {p.name for p in out.iterdir()} >= {"case.json", "in.packing", "in.wave_excited", "in.wave_reference", "meshes"}
+    assert (out / "in.packing").read_text() == (GOLDEN / "in.packing").read_text()
+
+
+def test_templates_export_and_use(tmp_path):
+    exported = tmp_path / "tpl"
+    r = asdem("templates", "export", str(exported), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for name in ("packing.liggghts.j2", "wave.liggghts.j2", "partials/setup.j2", "partials/materials.j2",
+                 "partials/walls.j2"):
+        assert (exported / name).is_file(), name
+    # a case pointing at the exported copy renders the same decks
+    assert decks(render.render_case(smoke([f'templates="{exported}"']))) == decks(render.render_case(smoke()))
+    # exporting over a non-empty directory is refused
+    r = asdem("templates", "export", str(exported), cwd=tmp_path)
+    assert r.returncode == 2 and "not empty" in r.stderr

@@ -221,9 +221,15 @@ def _factor(loaded: LoadedCampaign, name: str) -> doe.Factor:
     return loaded.campaign.factor_spec(name).factor
 
 
-def _stage_done(store: Store, name: str, key: str) -> dict | None:
+def _stage_done(store: Store, name: str, key: str, options: RunOptions | None = None) -> dict | None:
+    """The stored result of a stage with these inputs; None if it must be (re)computed,
+    also when it was analysed without some failed runs and those are to be retried."""
     row = store.stage(name)
-    return row["result"] if row and row["status"] == "done" and row["inputs_hash"] == key else None
+    if not row or row["status"] != "done" or row["inputs_hash"] != key:
+        return None
+    if options is not None and options.retry_failed and (row["result"] or {}).get("dropped"):
+        return None
+    return row["result"]
 
 
 def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | None = None,
@@ -246,7 +252,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             screen_design = doe.full_factorial(factors, seed=c.screening.seed, randomize=c.screening.randomize)
         planned = design_cases(loaded, "screening", screen_design)
         key = inputs_hash("screening", [p.case_id for p in planned], c.alpha, c.screening)
-        result = _stage_done(store, "screening", key)
+        result = _stage_done(store, "screening", key, options)
         if result is None:
             run_stage_cases(loaded, store, "screening", planned, options, console)
             if options.dry_run:
@@ -285,7 +291,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             surf_design = doe.central_composite(surface_factors, center=s.center, seed=s.seed, randomize=s.randomize)
         planned = design_cases(loaded, "surface", surf_design, fixed=fixed)
         key = inputs_hash("surface", [p.case_id for p in planned], s, c.alpha)
-        result = _stage_done(store, "surface", key)
+        result = _stage_done(store, "surface", key, options)
         if result is None:
             run_stage_cases(loaded, store, "surface", planned, options, console)
             if options.dry_run:
@@ -343,7 +349,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
         planned = point_cases(loaded, "verify", points)
         key = inputs_hash("verify", [p.case_id for p in planned], c.responses)
-        result = _stage_done(store, "verify", key)
+        result = _stage_done(store, "verify", key, options)
         if result is None:
             run_stage_cases(loaded, store, "verify", planned, options, console)
             if options.dry_run:

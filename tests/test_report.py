@@ -1,0 +1,236 @@
+"""The calibration report, made from a stored small real campaign (tests/data/campaign).
+
+The fixture ``mini.sqlite`` is a real 30-run LIGGGHTS campaign (see make_fixture.py). The
+tests check that every figure exists and is a non-empty PNG, that the tables hold the
+numbers stored in the SQLite file (read here directly with sqlite3), that failures and
+user text are shown (escaped), and that the HTML renders in headless Chromium to a
+screenshot without console messages.
+
+Chromium: the Debian package ``chromium`` must be installed (the test fails, not skips,
+without it). Console errors are detected from ``--enable-logging=stderr --v=0``, where
+Chromium writes every page console message (console.error, uncaught exceptions) as an
+``INFO:CONSOLE`` line; a control page with a deliberate error proves the check works.
+The report has no JavaScript, so any console line is a failure; broken image links are
+not console messages, so every ``<img src>`` is also checked on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sqlite3
+import subprocess
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from orchestrator.report import fmt, fmt_p, write_report
+
+DATA = Path(__file__).parent / "data" / "campaign"
+FIXTURE = DATA / "mini.sqlite"
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _copy_store(tmp: Path) -> Path:
+    tmp.mkdir(parents=True, exist_ok=True)
+    dest = tmp / "mini.sqlite"
+    shutil.copy(FIXTURE, dest)  # the Store opens in WAL mode: never touch the committed file
+    return dest
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> dict[str, Path]:
+    tmp = tmp_path_factory.mktemp("report")
+    return write_report(_copy_store(tmp), tmp / "out")
+
+
+def _db() -> sqlite3.Connection:
+    return sqlite3.connect(f"file:{FIXTURE}?mode=ro", uri=True)
+
+
+def _stage(name: str) -> dict:
+    with _db() as c:
+        return json.loads(c.execute("SELECT result FROM stages WHERE name = ?", (name,)).fetchone()[0])
+
+
+def _responses() -> list[str]:
+    with _db() as c:
+        meta = json.loads(c.execute("SELECT value FROM meta WHERE key = 'campaign'").fetchone()[0])
+    return list(meta["campaign"]["responses"])
+
+
+# --- figures ---------------------------------------------------------------------------------
+
+
+def _png_ok(path: Path) -> None:
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path
+    assert path.stat().st_size > 5000, path
+    img = mpimg.imread(path)
+    assert img.shape[0] > 200 and img.shape[1] > 200, path
+    assert float(np.std(img[..., :3])) > 0.02, f"{path} is blank"
+
+
+def test_every_figure_exists_and_is_a_nonempty_png(report):
+    figs = report["figures"]
+    responses = _responses()
+    expected = {f"pareto_{r}.png" for r in responses} | {f"pred_vs_actual_{r}.png" for r in responses} \
+        | {f"curves_{r}.png" for r in responses} | {"verification.png", "contours_all.png"} \
+        | {f"contours_{r}_alone.png" for r in responses}
+    names = {p.name for p in figs.glob("*.png")}
+    assert expected <= names, expected - names
+    signals = sorted(n for n in names if n.startswith("signal_"))
+    n_verify = len(_stage("verify")["points"])
+    assert len(signals) == 1 + n_verify  # the typical case and each verification run
+    for p in figs.glob("*.png"):
+        _png_ok(p)
+
+
+def test_html_links_only_existing_figures(report):
+    html = report["html"].read_text()
+    srcs = re.findall(r'<img src="([^"]+)"', html)
+    assert len(srcs) == len(list(report["figures"].glob("*.png")))
+    for s in srcs:
+        assert (report["html"].parent / s).is_file(), s
+
+
+# --- tables hold the stored numbers ---------------------------------------------------------------
+
+
+def test_design_tables_hold_the_stored_indices(report):
+    html = report["html"].read_text()
+    with _db() as c:
+        rows = c.execute("SELECT d.stage, d.case_id, r.velocity, r.dominant_frequency, r.plate_stress FROM design_points d "
+                         "JOIN results r USING (case_id)").fetchall()
+    assert len(rows) >= 27
+    for stage, case_id, v, f, stress in rows:
+        assert case_id in html
+        for x in (v, f, stress):
+            assert fmt(x) in html, (stage, case_id, x)
+
+
+def test_anova_fit_and_equations_hold_the_stored_stage_results(report):
+    html = report["html"].read_text()
+    screening, surface = _stage("screening"), _stage("surface")
+    for r, a in screening["anova"].items():
+        for name, pct in a["contribution_pct"].items():
+            assert fmt(pct, 3) in html, (r, name)
+        for row in a["anova"]:
+            assert fmt(row["ss"]) in html
+    for n in screening["kept"]:
+        assert n in html
+    for r, entry in surface["fits"].items():
+        full = entry["full"]
+        for key in ("r2", "adj_r2", "pred_r2"):
+            assert fmt(full[key]) in html, (r, key)
+        lof = next(row for row in full["anova"] if row["source"] == "Lack of Fit")
+        assert fmt(lof["f"], 4) in html and fmt_p(lof["p"]) in html
+        for key in ("equation_coded", "equation_natural", "reduced_equation_coded", "reduced_equation_natural"):
+            if entry.get(key):
+                assert entry[key] in html, (r, key)
+
+
+def test_optimum_and_verification_hold_the_stored_numbers(report):
+    html, md = report["html"].read_text(), report["markdown"].read_text()
+    optimize, verify = _stage("optimize"), _stage("verify")
+    for label, o in optimize["optima"].items():
+        assert fmt(o["desirability"], 4) in html
+        for v in o["optimum"]["natural"].values():
+            assert fmt(v) in html and fmt(v) in md
+    for row in verify["table"]:
+        for key in ("predicted", "simulated", "measured"):
+            assert fmt(row[key]) in html and fmt(row[key]) in md, (row["optimum"], key)
+        assert fmt(row["error_pct"], 3) in html and fmt(row["error_pct"], 3) in md
+
+
+def test_bench_shows_versions_hash_and_confining_stress(report):
+    html = report["html"].read_text()
+    with _db() as c:
+        stresses = [s for (s,) in c.execute("SELECT plate_stress FROM results WHERE status = 'ok'")]
+        version = json.loads(c.execute("SELECT value FROM meta WHERE key = 'liggghts_version'").fetchone()[0])
+    assert fmt(sum(stresses) / len(stresses)) in html
+    assert fmt(min(stresses)) in html and fmt(max(stresses)) in html
+    assert version in html
+    assert "base case id" in html and "asdem version" in html
+
+
+# --- failures, escaping, a row without a stored signal ----------------------------------------------
+
+
+def test_failed_case_reason_escaped_and_missing_signal(tmp_path):
+    store = _copy_store(tmp_path)
+    with sqlite3.connect(store) as c:
+        (cid,) = c.execute("SELECT case_id FROM design_points WHERE stage = 'screening' AND run = 2").fetchone()
+        c.execute("UPDATE results SET status = 'failed', reason = ? WHERE case_id = ?",
+                  ("LIGGGHTS exited 1: ERROR: <script>alert(1)</script>", cid))
+        # a row from before signal_preview existed, whose case directory is gone
+        (vid, ind) = c.execute("SELECT r.case_id, r.indices FROM results r JOIN design_points d USING (case_id) "
+                               "WHERE d.stage = 'verify' AND d.run = 1").fetchone()
+        ind = json.loads(ind)
+        ind.pop("signal_preview")
+        c.execute("UPDATE results SET indices = ? WHERE case_id = ?", (json.dumps(ind), vid))
+    paths = write_report(store, tmp_path / "out")
+    html = paths["html"].read_text()
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html and "<script>" not in html
+    failures = html[html.index('id="failures"'):]
+    assert cid in failures and "failed" in failures
+    assert f"{vid} (signal unavailable" in html
+    assert "LIGGGHTS exited 1" in paths["markdown"].read_text()
+
+
+# --- the command ------------------------------------------------------------------------------
+
+
+def test_cli_report_writes_next_to_the_campaign(tmp_path):
+    from typer.testing import CliRunner
+
+    from orchestrator.cli import app
+
+    _copy_store(tmp_path)
+    text = (DATA / "mini.toml").read_text().replace('"../../../cases/smoke.toml"', json.dumps(str(REPO / "cases/smoke.toml")))
+    (tmp_path / "mini.toml").write_text(text)
+    result = CliRunner().invoke(app, ["report", str(tmp_path / "mini.toml")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "mini.report" / "report.html").is_file()
+    assert (tmp_path / "mini.report" / "summary.md").is_file()
+
+
+# --- rendering in headless Chromium -------------------------------------------------------------
+
+
+def _chromium() -> str:
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.fail("headless Chromium is needed to test the report: apt-get install -y chromium")
+    return exe
+
+
+def _render(page: Path, shot: Path, profile: Path) -> tuple[int, list[str]]:
+    argv = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
+            "--enable-logging=stderr", "--v=0", f"--screenshot={shot}", "--window-size=1280,4000",
+            page.resolve().as_uri()]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    console = [ln for ln in proc.stderr.splitlines() if ":CONSOLE" in ln or "Uncaught" in ln]
+    return proc.returncode, console
+
+
+def test_console_check_catches_errors(tmp_path):
+    """Control: the stderr check does see a page's console errors."""
+    bad = tmp_path / "bad.html"
+    bad.write_text("<html><body><p>x</p><script>console.error('boom'); nope();</script></body></html>")
+    rc, console = _render(bad, tmp_path / "bad.png", tmp_path / "profile")
+    assert rc == 0
+    assert any("boom" in ln for ln in console) and any("Uncaught" in ln for ln in console)
+
+
+def test_report_renders_in_headless_chromium(report, tmp_path):
+    shot = tmp_path / "report.png"
+    rc, console = _render(report["html"], shot, tmp_path / "profile")
+    assert rc == 0
+    assert console == [], console
+    _png_ok(shot)
+    shutil.copy(shot, report["html"].parent / "screenshot.png")  # for a human look (pytest -s shows the path)
+    print(f"screenshot: {report['html'].parent / 'screenshot.png'}")

@@ -14,7 +14,6 @@ import math
 import os
 import re
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +39,18 @@ _SAFE_WORD = re.compile(r"^[A-Za-z0-9_.\-/]+$")
 
 
 def packaged_template_dir() -> Path:
-    """The templates shipped with asdem: ``templates/`` in a checkout, else the copy
-    installed as package data ``orchestrator.templates`` by a wheel."""
-    checkout = Path(__file__).resolve().parent.parent / "templates"
-    if checkout.is_dir():
-        return checkout
-    return Path(str(resources.files("orchestrator.templates")))
+    """The templates shipped with asdem: the package data ``orchestrator/templates`` of an
+    installed wheel, else ``templates/`` at the top of a checkout.
+
+    (Not ``importlib.resources.files``: ``orchestrator.templates`` has no ``__init__.py``,
+    so it is a namespace package and ``str()`` of its MultiplexedPath is not a path.)
+    """
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "templates", here.parent / "templates"):
+        if (candidate / "packing.liggghts.j2").is_file():
+            return candidate
+    raise ConfigError(f"asdem's deck templates are missing (looked in {here / 'templates'} and "
+                      f"{here.parent / 'templates'}): reinstall asdem")
 
 
 def template_search_path(user_dir: str | Path | None = None) -> list[Path]:

@@ -81,8 +81,8 @@ def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TO
         table.add_row(name, done.get(name, "not started") + (f"  ({cases})" if cases else ""))
     console.print(table)
     for f in st.get("failures", []):
-        console.print(f"[red]{f['stage']} run {f['run']} rep {f['replicate']} {f['case_id']}: {f['status']}[/] {f['reason']}",
-                      highlight=False)
+        # one line per failure, never wrapped: scripts grep these
+        typer.echo(f"{f['stage']} run {f['run']} rep {f['replicate']} {f['case_id']}: {f['status']}: {f['reason']}")
 
 
 def export_cmd(

@@ -244,7 +244,8 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
         elif result.timed_out:
             status, reason = "timeout", f"{deck} exceeded the case timeout of {timeout:g} s"
         elif result.returncode != 0:
-            status, reason = "failed", f"{deck} exited with code {result.returncode}"
+            status, reason = "failed", f"{deck} exited with code {result.returncode}" + (
+                f": {result.error_line}" if result.error_line else "")
         elif result.error_line:
             status, reason = "failed", f"{deck} printed {result.error_line!r}"
         if status != "ok":

@@ -1,0 +1,121 @@
+"""Campaigns on the real LIGGGHTS (the micro bench, a few seconds per case): a resume loop
+under SIGKILL, and injected failures recorded with their reasons while the others finish."""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from orchestrator.store import Store
+
+pytestmark = pytest.mark.liggghts
+
+REPO = Path(__file__).resolve().parent.parent
+MICRO = REPO / "tests" / "data" / "cases" / "micro.toml"
+ASDEM = [sys.executable, "-m", "orchestrator.cli"]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def liggghts_present():
+    assert shutil.which("liggghts"), "liggghts is not installed: apt-get install liggghts (CI installs it)"
+
+
+def campaign(tmp: Path, factors: dict[str, tuple[float, float]], extra: str = "", base: Path = MICRO) -> Path:
+    tmp.mkdir(parents=True, exist_ok=True)
+    lines = ['name = "t"', f'base_case = "{base}"', "responses = { velocity = 500.0, dominant_frequency = 10000.0 }",
+             '[screening]', 'design = "factorial"', 'randomize = false', extra]
+    for name, (lo, hi) in factors.items():
+        lines += ["[[factors]]", f'name = "{name}"', f"low = {lo}", f"high = {hi}"]
+    path = tmp / "t.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def calibrate(path: Path, *args: str, env: dict | None = None, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([*ASDEM, "calibrate", str(path), "--until", "screening", "--no-report", *args],
+                          cwd=REPO, capture_output=True, text=True, env={**os.environ, **(env or {})}, **kw)
+
+
+def table(path: Path) -> pd.DataFrame:
+    with Store(path.with_suffix(".sqlite")) as store:
+        t = store.results_table("screening")
+    return t[["run", "replicate", "case_id", "status", "velocity", "dominant_frequency", "plate_stress"]]
+
+
+FACTORS = {"soil.shear_modulus": (1e9, 2e9), "soil.density": (2000, 3000)}
+EXECUTOR = "[executor]\njobs = 2\ntimeout = 300"
+
+
+def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_table(tmp_path):
+    reference = campaign(tmp_path / "a", FACTORS, EXECUTOR)
+    done = calibrate(reference, timeout=600)
+    assert done.returncode == 0, done.stderr
+    expected = table(reference)
+    assert list(expected["status"]) == ["ok"] * 4
+
+    interrupted = campaign(tmp_path / "b", FACTORS, EXECUTOR)
+    rng = random.Random(20261214)
+    kills = 0
+    for _ in range(10):
+        proc = subprocess.Popen([*ASDEM, "calibrate", str(interrupted), "--until", "screening", "--no-report"],
+                                cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(0.3, 6.0))
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            kills += 1
+        proc.wait()
+    final = calibrate(interrupted, timeout=600)
+    assert final.returncode == 0, final.stderr
+    assert kills >= 5, "the campaign finished before it could be killed often enough"
+    got = table(interrupted)
+    # same cases, same numbers: nothing lost, doubled or mixed
+    pd.testing.assert_frame_equal(got.reset_index(drop=True), expected.reset_index(drop=True))
+    with Store(interrupted.with_suffix(".sqlite")) as store:
+        assert len(store.results()) == 4
+
+
+def test_failures_are_recorded_with_their_reasons_while_the_others_finish(tmp_path):
+    # a user template that makes LIGGGHTS fail for the dense soil (a parameter-dependent error)
+    templates = tmp_path / "templates"
+    shutil.copytree(REPO / "templates", templates)
+    deck = templates / "packing.liggghts.j2"
+    deck.write_text(deck.read_text().replace(
+        "# ---- phase 1: fill + settle ----",
+        "{% if fill.density > 2500 %}\nbogus_command_injected_by_test\n{% endif %}\n# ---- phase 1: fill + settle ----"))
+    base = tmp_path / "base.toml"
+    base.write_text(MICRO.read_text().replace('name = "micro"', f'name = "micro"\ntemplates = "{templates}"'))
+    factors = {"soil.density": (2000, 3000), "protocol.fill_duration": (0.05, 0.6)}
+    path = campaign(tmp_path / "c", factors, "[executor]\njobs = 2\ntimeout = 20", base=base)
+    run = calibrate(path, timeout=600)
+    # the design is incomplete: the analysis refuses it and says which runs are missing
+    assert run.returncode == 2
+    assert "3 run(s) have no result" in run.stderr
+    rows = table(path).set_index("run")
+    with Store(path.with_suffix(".sqlite")) as store:
+        attempts = {a["case_id"]: a for a in store.attempts()}
+    statuses = sorted(rows["status"])
+    assert statuses == ["failed", "failed", "ok", "timeout"]
+    for _, r in rows[rows["status"] == "failed"].iterrows():
+        assert "bogus_command_injected_by_test" in attempts[r["case_id"]]["error_line"]
+    status = subprocess.run([*ASDEM, "status", str(path)], cwd=REPO, capture_output=True, text=True)
+    assert "timeout" in status.stdout and "exceeded the case timeout" in status.stdout
+
+
+def test_missing_binary_is_recorded_as_such(tmp_path):
+    path = campaign(tmp_path / "m", FACTORS, EXECUTOR)
+    run = calibrate(path, env={"ASDEM_LIGGGHTS": str(tmp_path / "no-such-liggghts")}, timeout=120)
+    assert run.returncode == 2
+    with Store(path.with_suffix(".sqlite")) as store:
+        attempts = store.attempts()
+    assert len(attempts) == 4
+    assert {a["status"] for a in attempts} == {"missing-binary"}
+    assert all("no-such-liggghts" in a["reason"] for a in attempts)

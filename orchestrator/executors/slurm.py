@@ -38,7 +38,6 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -420,16 +419,10 @@ def _template_dirs(user_dir: str | Path | None) -> list[str]:
 
 
 def packaged_template_dir() -> Path:
-    """``templates/`` of a checkout, else the ``orchestrator.templates`` package data.
+    """The packaged templates (the deck templates' directory, found the same way)."""
+    from orchestrator.render import packaged_template_dir as deck_templates
 
-    The checkout is tried first: when Python runs from the repository root, ``orchestrator``
-    is imported from there and ``orchestrator.templates`` (mapped by the installer) is not
-    importable.
-    """
-    checkout = Path(__file__).resolve().parents[2] / "templates"
-    if (checkout / TEMPLATE_NAME).is_file():
-        return checkout
-    return Path(str(resources.files("orchestrator.templates")))
+    return deck_templates()
 
 
 def array_spec(n_tasks: int, max_concurrent: int | None) -> str:

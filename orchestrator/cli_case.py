@@ -106,10 +106,13 @@ def run_cmd(
 
 
 def _print_indices(result: dict) -> None:
+    def fmt(value: float | None, spec: str, unit: str, scale: float = 1.0) -> str:
+        return "n/a" if value is None else f"{value * scale:{spec}} {unit}"
+
     table = Table(title="Acoustic indices", show_header=False)
-    table.add_row("velocity", f"{result['velocity']:.4g} m/s")
-    table.add_row("dominant frequency (first wave)", f"{result['dominant_frequency']:.4g} Hz")
-    table.add_row("arrival time", f"{result['arrival_time'] * 1e6:.2f} us")
+    table.add_row("velocity", fmt(result["velocity"], ".4g", "m/s"))
+    table.add_row("dominant frequency (first wave)", fmt(result["dominant_frequency"], ".4g", "Hz"))
+    table.add_row("arrival time", fmt(result["arrival_time"], ".2f", "us", 1e6))
     table.add_row("picker", str(result.get("picker")))
     flags = result.get("flags") or []
     table.add_row("flags", ", ".join(map(str, flags)) if flags else "none")

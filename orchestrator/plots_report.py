@@ -217,7 +217,8 @@ def response_curves_figure(fit, axes_of: Mapping[str, Axis], response: Axis, hol
         ax.set_xlabel(a.label, fontsize=9)
         ax.grid(alpha=0.3)
     axs[0][0].set_ylabel(f"predicted {response.label}", fontsize=9)
-    axs[0][-1].legend(loc="best", fontsize=7)
+    handles, labels_ = axs[0][-1].get_legend_handles_labels()
+    fig.legend(handles, labels_, loc="outside right upper", fontsize=8)
     fig.suptitle(f"One-factor curves: {response.name} (other factors at the combined optimum)", fontsize=10)
     return _save(fig, path)
 
@@ -252,17 +253,16 @@ def desirability_maps_figure(fits: Mapping[str, Any], goals: Sequence[Any], axes
         ax.contour(NX, NY, D, levels=[0.5, 0.8, 0.95], colors="w", linewidths=0.7)
         if optimum_natural is not None:
             ax.plot(optimum_natural[x] * ax_x.scale, optimum_natural[y] * ax_y.scale, "*",
-                    color=COLORS["optimum"], ms=13, mec="k", label="optimum")
-            ax.legend(loc="upper right", fontsize=7)
+                    color=COLORS["optimum"], ms=13, mec="k", clip_on=False, zorder=5)
         others = [nm for nm in names if nm not in (x, y)]
         ax.set_title("held at optimum: " + ", ".join(
-            f"{axes_of[o].name} = {float(f0.factors[names.index(o)].to_natural(hold.get(o, 0.0))) * axes_of[o].scale:.3g}"
+            f"{axes_of[o].name} = {float(f0.factors[names.index(o)].to_natural(hold.get(o, 0.0))) * axes_of[o].scale:.4g}"
             f" {axes_of[o].unit}" for o in others) if others else "", fontsize=8)
         ax.set_xlabel(ax_x.label, fontsize=9)
         ax.set_ylabel(ax_y.label, fontsize=9)
     if cs is not None:
         fig.colorbar(cs, ax=list(axs[0]), label="overall desirability D (-)", shrink=0.9)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title + ("; red star = optimum" if optimum_natural is not None else ""), fontsize=10)
     return _save(fig, path)
 
 
@@ -286,10 +286,12 @@ def verification_figure(rows: Sequence[Mapping[str, Any]], responses: Mapping[st
             e = row.get("error_pct")
             if _finite(e) and _finite(row.get("simulated")):
                 ax.text(xi, row["simulated"] * a.scale, f"{e:.1f} %", ha="center", va="bottom", fontsize=8)
-        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_xticks(x, [("both" if lb == "all" else lb.replace(" alone", "\nalone")) for lb in labels], fontsize=8)
         ax.set_ylabel(a.label)
         ax.set_xlabel("optimised for")
-        ax.set_title(f"{a.name}: labels = simulated error vs measured", fontsize=9)
-        ax.legend(loc="lower right", fontsize=7)
+        ax.set_title(f"{a.name} (numbers: error of simulated vs measured)", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
+        ax.margins(y=0.12)
+    handles, labels_ = axs[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels_, loc="outside right upper", fontsize=8)
     return _save(fig, path)

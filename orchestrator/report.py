@@ -506,7 +506,11 @@ def verify_section(snap: Snapshot) -> dict[str, Any] | None:
                    "error predicted (%)"], rows,
                   marks=["ok" if (r.get("error_pct") is not None and r["error_pct"] <= 5) else "bad" for r in res["table"]],
                   note="error = |value - measured| / measured x 100 %; rows within 5 % are green.")
-    return {"table": table, "result": res}
+    campaign = snap.meta.get("campaign", {})
+    first = next(iter(res.get("points", {}).values()), {})
+    runs = design_table(snap, "verify", list(first), list(campaign.get("responses") or {}),
+                        "Verification runs (one per optimum, in the order of the optima above)")
+    return {"table": table, "runs": runs, "result": res}
 
 
 def failures_section(snap: Snapshot) -> Table:
@@ -560,7 +564,8 @@ def signal_cases(snap: Snapshot) -> list[tuple[str, str]]:
         for rec in t.to_dict("records"):
             i = int(rec["run"]) - 1
             label = labels[i] if 0 <= i < len(labels) else f"point {rec['run']}"
-            out.append((f"verification: optimum for {label} (replicate {rec['replicate']})", rec["case_id"]))
+            what = "both indices together" if label == "all" else label
+            out.append((f"verification at the optimum for {what} (replicate {rec['replicate']})", rec["case_id"]))
     return out
 
 
@@ -720,6 +725,14 @@ def _environment() -> jinja2.Environment:
     )
 
 
+_NUMBER = re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?$|^–$|^< 0\.0001$")
+
+
+def _is_number_text(v: Any) -> bool:
+    """A table cell that holds a formatted number (right-aligned in HTML)."""
+    return bool(_NUMBER.match(str(v)))
+
+
 def _md_cell(v: Any) -> str:
     return str(v).replace("|", "\\|").replace("\n", " ")
 
@@ -734,6 +747,7 @@ def write_report(store_path: Path, out_dir: Path) -> dict[str, Path]:
     ctx["figures"] = make_figures(snap, out_dir / "figures")
     env = _environment()
     env.filters["md"] = _md_cell
+    env.tests["number_text"] = _is_number_text
     html = out_dir / "report.html"
     md = out_dir / "summary.md"
     for path, template in ((html, "report.html.j2"), (md, "summary.md.j2")):

@@ -8,8 +8,11 @@ stages it changes (its cases get new ids, never a stale result).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,14 +23,15 @@ import pandas as pd
 from rich.console import Console
 
 from orchestrator import analysis, design as doe, desirability
-from orchestrator.campaign import LoadedCampaign, PlannedCase, design_cases, inputs_hash, point_cases
-from orchestrator.casedir import write_case_dir
+from orchestrator.campaign import LoadedCampaign, PlannedCase, design_cases, inputs_hash, packing_case, point_cases
+from orchestrator.casedir import write_case_dir, write_json_atomic
 from orchestrator.errors import ConfigError
 from orchestrator.executors.base import evaluate, read_run_record
 from orchestrator.executors.local import LocalExecutor
 from orchestrator.models import RunRecord
 from orchestrator.progress import CaseProgress
-from orchestrator.render import render_case
+from orchestrator.launch import PACKING_REPORT
+from orchestrator.render import RESTART_FILE, render_case, render_packing
 from orchestrator.store import Store
 
 STAGES = ("screening", "steepest_ascent", "surface", "optimize", "verify")
@@ -175,6 +179,7 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
         return plan
     todo: list[Path] = []
     executor_name = options.executor or loaded.campaign.executor.kind
+    pending = []
     for p in plan.run + plan.retry:
         directory = case_dir_for(loaded, p.case_id)
         harvested = _harvest(directory, p.case_id) if p in plan.run else None
@@ -182,14 +187,26 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
             record, indices = evaluate(directory, harvested)
             store.record_result(record, indices, executor="harvested")
             continue
+        pending.append(p)
+    if not pending:
+        return plan
+    executor = make_executor(loaded, options, store)
+    packing_failures = ensure_packings(loaded, [p for p in pending if p.packing_key], executor, options)
+    for p in pending:
+        directory = case_dir_for(loaded, p.case_id)
+        if p.packing_key in packing_failures:
+            store.record_result(RunRecord(p.case_id, "failed", f"shared packing {p.packing_key} failed: "
+                                          f"{packing_failures[p.packing_key]}", 0.0), None, executor=executor_name)
+            continue
         if _rendered_id(directory) != p.case_id:
             # same id = same decks: a directory that is already there (perhaps being run by
             # a queued Slurm task) is left as it is
-            write_case_dir(render_case(p.case), directory)
+            write_case_dir(render_case(p.case, p.packing_key), directory)
+        if p.packing_key:
+            link_packing(packing_dir(loaded, p.packing_key), directory)
         todo.append(directory)
     if not todo:
         return plan
-    executor = make_executor(loaded, options, store)
     with CaseProgress(stage, len(todo), console=Console(stderr=True), live=options.live_progress) as progress:
         def finished(case_dir: Path, record: RunRecord, indices: dict | None) -> None:
             store.record_result(record, indices, executor=executor_name)
@@ -200,6 +217,78 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
 
         executor.run(todo, finished, on_started=progress.started)
     return plan
+
+
+# --- shared packings --------------------------------------------------------------------
+
+PACKING_HASH = "packing.sha256"
+
+
+def packing_dir(loaded: LoadedCampaign, key: str) -> Path:
+    return loaded.workdir / "packings" / key
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def packing_ready(directory: Path) -> bool:
+    """A finished packing whose restart is the one that was written (not stale, not cut)."""
+    record = read_run_record(directory)
+    restart, digest = directory / RESTART_FILE, directory / PACKING_HASH
+    if record is None or not record.ok or not restart.is_file() or not digest.is_file():
+        return False
+    return digest.read_text().strip() == _sha256(restart)
+
+
+def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor, options: RunOptions) -> dict[str, str]:
+    """Build every shared packing these cases need that is not in the cache (in parallel
+    through the executor); returns {key: reason} of those that failed."""
+    needed: dict[str, PlannedCase] = {}
+    for p in cases:
+        needed.setdefault(p.packing_key, p)
+    todo = []
+    for key, p in needed.items():
+        directory = packing_dir(loaded, key)
+        if packing_ready(directory):
+            continue
+        deck = render_packing(packing_case(loaded, p.case))
+        assert deck.case_id == key, "packing key changed between planning and running"
+        write_case_dir(deck, directory)  # a stale or corrupt one is replaced whole
+        todo.append(directory)
+    failures: dict[str, str] = {}
+    if not todo:
+        return failures
+    with CaseProgress("packings", len(todo), console=Console(stderr=True), live=options.live_progress) as progress:
+        def finished(directory: Path, record: RunRecord, _indices: dict | None) -> None:
+            if record.ok and (directory / RESTART_FILE).is_file():
+                (directory / PACKING_HASH).write_text(_sha256(directory / RESTART_FILE) + "\n")
+            else:
+                failures[directory.name] = record.reason
+            stress = record.packing.get("plate_stress")
+            progress.finished(directory, record.status, record.reason, record.wall_time,
+                              f"plate stress {stress:.3g} Pa" if stress is not None else "")
+
+        executor.run(todo, finished, on_started=progress.started)
+    return failures
+
+
+def link_packing(source: Path, case_dir: Path) -> None:
+    """Put the shared restart (hard link, else a copy) and its report in the case dir."""
+    target = case_dir / RESTART_FILE
+    target.unlink(missing_ok=True)
+    try:
+        os.link(source / RESTART_FILE, target)
+    except OSError:
+        shutil.copy2(source / RESTART_FILE, target)
+    record = read_run_record(source)
+    report = {k: v for k, v in (record.packing if record else {}).items() if k in ("soil_height", "compression_ratio")}
+    report["shared_packing"] = source.name
+    write_json_atomic(case_dir / PACKING_REPORT, report)
 
 
 def stage_table(store: Store, stage: str, responses: list[str], drop_failed: bool) -> tuple[pd.DataFrame, list[str]]:

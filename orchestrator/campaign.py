@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from orchestrator import config as cfg
 from orchestrator.design import Design, Factor
 from orchestrator.errors import ConfigError
-from orchestrator.render import case_id
+from orchestrator.render import case_id, render_packing
 
 #: Seed offset between repeats of one design point (centre points), see design_cases.
 SEED_OFFSET_PER_REPEAT = 1000
@@ -110,6 +110,10 @@ class Executor(_Section):
 class Campaign(_Section):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] = "campaign"
     base_case: str
+    #: make each distinct packing (geometry, particles, seed, fill protocol) once, with the
+    #: base case's soil, and start every case that shares it from its restart (own
+    #: materials, a short relaxation, then the wave); false = every case packs its own
+    reuse_packings: bool = True
     factors: list[FactorSpec]
     #: measured targets, e.g. {velocity = 507, dominant_frequency = 18000}
     responses: dict[str, float]
@@ -184,6 +188,8 @@ class PlannedCase:
     natural: dict[str, float]
     case: cfg.Case
     case_id: str
+    #: the shared packing this case starts from (None: it makes its own)
+    packing_key: str | None = None
 
 
 def _format_error(exc: ValidationError, source: str) -> str:
@@ -228,6 +234,19 @@ def _case_at(base: dict[str, Any], values: dict[str, float], what: str) -> cfg.C
         raise ConfigError(f"{what} gives an invalid case:\n{exc}") from None
 
 
+def packing_case(loaded: LoadedCampaign, case: cfg.Case) -> cfg.Case:
+    """The case whose packing deck makes ``case``'s shared packing: the same geometry,
+    particles, seed and fill protocol, with the base case's (reference) soil."""
+    reference = cfg.case_from_dict(loaded.base_data, "base case")
+    return case.model_copy(update={"soil": reference.soil})
+
+
+def _planned(loaded: LoadedCampaign, stage: str, run: int, replicate: int, seed: int, coded: dict[str, float],
+             natural: dict[str, float], case: cfg.Case) -> PlannedCase:
+    key = render_packing(packing_case(loaded, case)).case_id if loaded.campaign.reuse_packings else None
+    return PlannedCase(stage, run, replicate, seed, coded, natural, case, case_id(case, key), key)
+
+
 def design_cases(loaded: LoadedCampaign, stage: str, design: Design,
                  fixed: dict[str, float] | None = None) -> list[PlannedCase]:
     """Every (design point, replicate) of a design as a validated case. ``fixed`` holds
@@ -249,7 +268,7 @@ def design_cases(loaded: LoadedCampaign, stage: str, design: Design,
             seed = base_seed + SEED_OFFSET_PER_REPEAT * repeat
             values = {**fixed, **nat, "particles.seed": seed}
             case = _case_at(loaded.base_data, values, f"{stage} run {i + 1} replicate {r}")
-            out.append(PlannedCase(stage, i + 1, r, seed, coded, {**fixed, **nat}, case, case_id(case)))
+            out.append(_planned(loaded, stage, i + 1, r, seed, coded, {**fixed, **nat}, case))
     return out
 
 
@@ -261,7 +280,7 @@ def point_cases(loaded: LoadedCampaign, stage: str, points: list[dict[str, float
         coded = {n: (v - specs[n].mid) / (0.5 * (specs[n].high - specs[n].low)) for n, v in values.items() if n in specs}
         for r, seed in enumerate(loaded.campaign.replicate_seeds, start=1):
             case = _case_at(loaded.base_data, {**values, "particles.seed": seed}, f"{stage} point {i} replicate {r}")
-            out.append(PlannedCase(stage, i, r, seed, coded, dict(values), case, case_id(case)))
+            out.append(_planned(loaded, stage, i, r, seed, coded, dict(values), case))
     return out
 
 

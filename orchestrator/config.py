@@ -165,6 +165,13 @@ class Protocol(_Section):
     record_length: Positive = 4e-4
     #: slowest wave the record must still catch (sets the shortest allowed record)
     min_plausible_velocity: Positive = 150.0
+    #: a case that reuses a shared packing re-assigns its own materials, then relaxes this
+    #: long at the held plate position (at its own fill time step) before the wave
+    relax_duration: Positive = 3e-3
+    #: stop both wave runs once the first wave has been received and gated, plus
+    #: ``early_stop_margin`` gate lengths (``record_length`` stays the upper bound)
+    early_stop: bool = False
+    early_stop_margin: Annotated[float, Field(ge=0.5, le=20)] = 2.0
 
 
 class Excitation(_Section):
@@ -464,6 +471,20 @@ def load_case(path: Path, overrides: list[str] | None = None) -> Case:
     """Read, override and validate a case file."""
     data = apply_overrides(read_toml(path), overrides or [])
     return case_from_dict(data, str(path))
+
+
+#: Sections and protocol fields that decide the packing (fill, settle, compression, hold).
+PACKING_SECTIONS = ("box", "particles", "soil", "steel", "pzt", "contacts")
+PACKING_PROTOCOL = ("fill_time_step", "fill_duration", "compression_ratio", "plate_speed", "hold_duration")
+
+
+def packing_parameters(case: Case) -> dict[str, Any]:
+    """What determines a compressed packing (the packing cache key hashes this)."""
+    data = case.model_dump(mode="json")
+    out = {k: data[k] for k in PACKING_SECTIONS}
+    out["protocol"] = {k: data["protocol"][k] for k in PACKING_PROTOCOL}
+    out["fill_time_step_used"] = fill_time_step(case)
+    return out
 
 
 def canonical_parameters(case: Case) -> dict[str, Any]:

@@ -16,6 +16,7 @@ Also a module command, used by the Slurm array script:
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import re
@@ -25,12 +26,17 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 from orchestrator.casedir import read_case_json, write_json_atomic
+from orchestrator.errors import OutputError
 from orchestrator.models import RunRecord, StageResult
 
 RUN_JSON = "run.json"
+#: the shared packing's report, put beside a case that starts from it
+PACKING_REPORT = "packing_report.json"
 #: process group of a running stage, so a later run can kill an orphan of a killed asdem
 PID_FILE = ".running.pid"
 _running_groups: set[int] = set()
@@ -111,7 +117,8 @@ def asdem_reports(text: str) -> dict[str, dict[str, float]]:
 def packing_report(reports: dict[str, dict[str, float]]) -> dict[str, float]:
     """The numbers a user needs with every result: atoms, soil height, compression ratio
     reached, plate force (N) and stress (Pa) after compression."""
-    c = reports.get("compressed", {})
+    # a case on a shared packing reports its own plate force after relaxing
+    c = {**reports.get("compressed", {}), **reports.get("relaxed", {})}
     keys = {"atoms": "atoms", "soil_height": "soil_height", "ratio": "compression_ratio",
             "plate_force": "plate_force", "plate_stress": "plate_stress"}
     return {new: c[old] for old, new in keys.items() if old in c}
@@ -165,9 +172,8 @@ def kill_running() -> None:
             pass
 
 
-def kill_orphan(case_dir: Path) -> None:
+def kill_orphan(case_dir: Path, path: Path) -> None:
     """A stage left running by a killed asdem (pid file still there): kill its group."""
-    path = case_dir / PID_FILE
     try:
         pgid = int(path.read_text().strip())
     except (FileNotFoundError, ValueError):
@@ -179,41 +185,174 @@ def kill_orphan(case_dir: Path) -> None:
     path.unlink(missing_ok=True)
 
 
-def run_stage(case_dir: Path, deck: str, timeout: float, np: int, mpi_launcher: str) -> tuple[StageResult, str]:
-    """Run one deck; returns the result and the log text (log + screen)."""
+@dataclass
+class _Started:
+    """A LIGGGHTS process of one stage, running."""
+
+    deck: str
+    argv: list[str]
+    proc: subprocess.Popen
+    start: float
+    log: str
+    screen: str
+    pid_file: Path
+
+
+def _start(case_dir: Path, deck: str, np: int, mpi_launcher: str) -> _Started | StageResult:
+    """Start one deck (a StageResult instead if the command cannot start)."""
     name = deck.removeprefix("in.")
     log, screen = f"log.{name}", f"screen.{name}"
     argv = build_argv(deck, log, np, mpi_launcher)
-    start = time.monotonic()
-    timed_out = False
     try:
         with open(case_dir / screen, "wb") as out:
             # own session, so a timeout can kill mpirun and all its ranks together
             proc = subprocess.Popen(argv, cwd=case_dir, stdout=out, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, env=run_environment(), start_new_session=True,
                                     preexec_fn=_die_with_parent)
-            (case_dir / PID_FILE).write_text(str(proc.pid))
-            with _running_lock:
-                _running_groups.add(proc.pid)
-            try:
-                returncode = proc.wait(timeout=max(timeout, 0.001))
-            except subprocess.TimeoutExpired:
-                timed_out = True
-                os.killpg(proc.pid, signal.SIGKILL)
-                returncode = proc.wait()
-            except BaseException:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-                raise
-            finally:
-                with _running_lock:
-                    _running_groups.discard(proc.pid)
-                (case_dir / PID_FILE).unlink(missing_ok=True)
     except FileNotFoundError as exc:
-        return StageResult(deck, argv, None, 0.0, f"cannot start {argv[0]!r}: {exc.strerror}"), ""
-    wall = time.monotonic() - start
-    text = _read(case_dir / log) + "\n" + _read(case_dir / screen)
-    return StageResult(deck, argv, returncode, wall, first_error_line(text), timed_out), text
+        return StageResult(deck, argv, None, 0.0, f"cannot start {argv[0]!r}: {exc.strerror}")
+    pid_file = case_dir / f"{PID_FILE}.{name}"
+    pid_file.write_text(str(proc.pid))
+    with _running_lock:
+        _running_groups.add(proc.pid)
+    return _Started(deck, argv, proc, time.monotonic(), log, screen, pid_file)
+
+
+def _kill(started: _Started) -> None:
+    try:
+        os.killpg(started.proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    started.proc.wait()
+
+
+def _finish(case_dir: Path, started: _Started, timed_out: bool = False, stopped: bool = False) -> tuple[StageResult, str]:
+    """The result of a stage whose process has ended (or was just killed)."""
+    returncode = started.proc.wait()
+    with _running_lock:
+        _running_groups.discard(started.proc.pid)
+    started.pid_file.unlink(missing_ok=True)
+    text = _read(case_dir / started.log) + "\n" + _read(case_dir / started.screen)
+    # a run stopped early on purpose was killed by us: that is not its failure
+    rc = 0 if stopped else returncode
+    return StageResult(started.deck, started.argv, rc, time.monotonic() - started.start,
+                       first_error_line(text), timed_out), text
+
+
+def run_stage(case_dir: Path, deck: str, timeout: float, np: int, mpi_launcher: str) -> tuple[StageResult, str]:
+    """Run one deck; returns the result and the log text (log + screen)."""
+    started = _start(case_dir, deck, np, mpi_launcher)
+    if isinstance(started, StageResult):
+        return started, ""
+    timed_out = False
+    try:
+        started.proc.wait(timeout=max(timeout, 0.001))
+    except subprocess.TimeoutExpired:
+        timed_out = True
+        _kill(started)
+    except BaseException:
+        _kill(started)
+        raise
+    return _finish(case_dir, started, timed_out)
+
+
+def _common_records(case_dir: Path, files: list[str]) -> list[list[str]]:
+    """Complete lines of each record file (a line being written is left out)."""
+    out = []
+    for name in files:
+        text = _read(case_dir / name)
+        lines = text.splitlines(keepends=True)
+        if lines and not lines[-1].endswith("\n"):
+            lines = lines[:-1]
+        out.append(lines)
+    return out
+
+
+def run_wave_pair(case_dir: Path, decks: list[str], records: list[str], timeout: float, np: int,
+                  mpi_launcher: str, stop_rule: Callable[[str, str], float | None] | None,
+                  poll_s: float = 0.5) -> tuple[list[StageResult], list[str], float | None]:
+    """Run the reference and the excited wave decks side by side. With ``stop_rule``
+    (called on the two records' common complete text; returns the time to stop at, or
+    None), both are stopped once the first wave is received and gated, and both records
+    are cut to the same rows. Returns the stage results, log texts and the stop time."""
+    started = [_start(case_dir, d, np, mpi_launcher) for d in decks]
+    if any(isinstance(s, StageResult) for s in started):
+        for s in started:
+            if isinstance(s, _Started):
+                _kill(s)
+        return [s if isinstance(s, StageResult) else _finish(case_dir, s)[0] for s in started], ["", ""], None
+    deadline = time.monotonic() + timeout
+    stop_at: float | None = None
+    timed_out = False
+    try:
+        while any(s.proc.poll() is None for s in started):
+            if time.monotonic() > deadline:
+                timed_out = True
+                break
+            time.sleep(poll_s)
+            if stop_rule is None or any(s.proc.poll() not in (None, 0) for s in started):
+                continue
+            ref, exc = _common_records(case_dir, records)
+            n = min(len(ref), len(exc))
+            if n > 2:
+                stop_at = stop_rule("".join(ref[:n]), "".join(exc[:n]))
+                if stop_at is not None:
+                    break
+    finally:
+        for s in started:
+            if s.proc.poll() is None:
+                _kill(s)
+    if stop_at is not None:
+        ref, exc = _common_records(case_dir, records)
+        n = min(len(ref), len(exc))
+        for name, lines in zip(records, (ref, exc)):
+            tmp = case_dir / f".{name}.tmp"
+            tmp.write_text("".join(lines[:n]))
+            os.replace(tmp, case_dir / name)
+    results = [_finish(case_dir, s, timed_out=timed_out, stopped=stop_at is not None) for s in started]
+    return [r for r, _ in results], [t for _, t in results], stop_at
+
+
+def stage_outcome(result: StageResult, timeout: float) -> tuple[str, str]:
+    """(status, reason) of one finished stage."""
+    deck = result.deck
+    if result.returncode is None:
+        return "missing-binary", result.error_line or "cannot start liggghts"
+    if result.timed_out:
+        return "timeout", f"{deck} exceeded the case timeout of {timeout:g} s"
+    if result.returncode != 0:
+        return "failed", f"{deck} exited with code {result.returncode}" + (
+            f": {result.error_line}" if result.error_line else "")
+    if result.error_line:
+        return "failed", f"{deck} printed {result.error_line!r}"
+    return "ok", "finished"
+
+
+def early_stop_rule(meta: dict[str, Any], margin: float) -> Callable[[str, str], float | None]:
+    """Stop once the first-wave gate is complete and the records reach ``margin`` gate
+    lengths past its end (computed by the real indices code on the records so far)."""
+    from orchestrator.indices import IndexSettings, compute_indices
+    from orchestrator.signals import parse_record, receiver_signal
+
+    wave = meta["wave"]
+    settings = IndexSettings.from_mapping(meta.get("indices") or {})
+
+    def rule(reference_text: str, excited_text: str) -> float | None:
+        try:
+            sig = receiver_signal(parse_record(excited_text, "excited"), parse_record(reference_text, "reference"),
+                                  dt=wave["dt"])
+        except OutputError:
+            return None
+        if sig.time[-1] <= 0:
+            return None
+        ind = compute_indices(sig, wave["path_length"], wave["frequency"], settings)
+        gate = ind.gate
+        if gate is None or not gate.complete or "no_arrival" in ind.flags:
+            return None
+        stop = gate.end + margin * (gate.end - gate.start)
+        return float(sig.time[-1]) if sig.time[-1] >= stop else None
+
+    return rule
 
 
 def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None,
@@ -221,33 +360,43 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
     """Run every stage of a rendered case; write and return its RunRecord.
 
     Stops at the first failing stage. ``timeout`` (s) bounds the whole case; by default
-    the case's own ``execution`` settings apply.
+    the case's own ``execution`` settings apply. With early stop on (case.json
+    ``early_stop``), the two wave runs go side by side and end once the first wave is
+    gated. A case started from a shared packing finds that packing's report in
+    ``packing_report.json`` (soil height, compression ratio reached).
     """
     case_dir = Path(case_dir).resolve()
     meta = read_case_json(case_dir)
     execution = meta.get("execution", {})
     timeout = float(timeout if timeout is not None else execution.get("timeout", 3600.0))
     np = int(np if np is not None else execution.get("np", 1))
-    kill_orphan(case_dir)
+    for stale in case_dir.glob(f"{PID_FILE}*"):
+        kill_orphan(case_dir, stale)
     (case_dir / RUN_JSON).unlink(missing_ok=True)
     stages: list[StageResult] = []
     logs: list[str] = []
     start = time.monotonic()
     status, reason = "ok", "finished"
-    for deck in meta["stages"]:
+    early = meta.get("early_stop")
+    plan: list[str | list[str]] = list(meta["stages"])
+    if early:
+        plan = [*plan[:-2], plan[-2:]]
+    stop_at = None
+    for step in plan:
         remaining = timeout - (time.monotonic() - start)
-        result, text = run_stage(case_dir, deck, remaining, np, mpi_launcher)
-        stages.append(result)
-        logs.append(text)
-        if result.returncode is None:
-            status, reason = "missing-binary", result.error_line or "cannot start liggghts"
-        elif result.timed_out:
-            status, reason = "timeout", f"{deck} exceeded the case timeout of {timeout:g} s"
-        elif result.returncode != 0:
-            status, reason = "failed", f"{deck} exited with code {result.returncode}" + (
-                f": {result.error_line}" if result.error_line else "")
-        elif result.error_line:
-            status, reason = "failed", f"{deck} printed {result.error_line!r}"
+        if isinstance(step, list):
+            records = [meta["records"]["reference"], meta["records"]["excited"]]
+            results, texts, stop_at = run_wave_pair(case_dir, step, records, remaining, np, mpi_launcher,
+                                                    early_stop_rule(meta, float(early["margin"])))
+        else:
+            result, text = run_stage(case_dir, step, remaining, np, mpi_launcher)
+            results, texts = [result], [text]
+        stages += results
+        logs += texts
+        for result in results:
+            status, reason = stage_outcome(result, timeout)
+            if status != "ok":
+                break
         if status != "ok":
             break
     all_logs = "\n".join(logs)
@@ -256,14 +405,25 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
         lost = lost_particles(reports)
         if lost:
             status, reason = "lost-particles", lost
+        elif stop_at is not None:
+            reason = f"finished (early stop at t = {stop_at * 1e6:.1f} us)"
+    packing = _read_json(case_dir / PACKING_REPORT)
+    packing.update(packing_report(reports))
     last = stages[-1] if stages else None
     record = RunRecord(
         case_id=meta["case_id"], status=status, reason=reason, wall_time=time.monotonic() - start,
         returncode=last.returncode if last else None,
         error_line=next((s.error_line for s in stages if s.error_line), None),
-        log_tail=log_tail(logs[-1] if logs else ""), stages=stages, packing=packing_report(reports))
+        log_tail=log_tail(logs[-1] if logs else ""), stages=stages, packing=packing)
     write_json_atomic(case_dir / RUN_JSON, record.to_json())
     return record
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
 
 
 def main(argv: list[str] | None = None) -> int:

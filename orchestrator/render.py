@@ -27,9 +27,12 @@ from orchestrator.geometry import bench_meshes
 
 #: The deck files of one case, in the order they run.
 PACKING_DECK = "in.packing"
+RELAX_DECK = "in.relax"
 WAVE_DECKS = {"reference": "in.wave_reference", "excited": "in.wave_excited"}
 RECORD_FILES = {"reference": "recv_reference.txt", "excited": "recv_excited.txt"}
 RESTART_FILE = "packing.restart"
+#: written by the relax deck of a case that reuses a shared packing; its wave runs start here
+RELAXED_RESTART = "relaxed.restart"
 MESH_DIR = "meshes"
 #: Columns of the receiver records (fix print), in order.
 RECORD_COLUMNS = ("step", "time", "receiver_fx", "receiver_fy", "receiver_fz",
@@ -195,6 +198,7 @@ def deck_context(case: Case) -> dict[str, Any]:
             "steps": max(1, round(p.fill_duration / dt_fill)),
             "max_radius": parts.max_radius,
         },
+        "relax": {"dt": dt_fill, "steps": max(1, round(p.relax_duration / dt_fill)), "density": case.soil.density},
         "compress": {
             "ratio": p.compression_ratio,
             "speed": p.plate_speed,
@@ -239,30 +243,67 @@ class Deck:
         return list(self.case_json["stages"])
 
 
-def case_id(case: Case) -> str:
-    """Hash of the canonical parameters (sorted JSON): same physics, same id."""
-    blob = json.dumps(cfg.canonical_parameters(case), sort_keys=True, separators=(",", ":"))
+def case_id(case: Case, packing_key: str | None = None) -> str:
+    """Hash of the canonical parameters (sorted JSON): same physics, same id. A case that
+    starts from a shared packing is a different case from one that makes its own."""
+    params = cfg.canonical_parameters(case)
+    if packing_key is not None:
+        params = {**params, "shared_packing": packing_key}
+    blob = json.dumps(params, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def render_case(case: Case) -> Deck:
-    """Render every deck and mesh of a case. Pure: returns texts, writes nothing."""
+def _render(env: jinja2.Environment, name: str, ctx: dict[str, Any], user_dir: str | None, **extra: Any) -> str:
+    try:
+        return env.get_template(name).render(ctx, **extra)
+    except jinja2.TemplateNotFound as exc:
+        raise ConfigError(f"template {exc.name!r} not found in {[str(d) for d in template_search_path(user_dir)]}") from None
+    except jinja2.UndefinedError as exc:
+        raise ConfigError(f"template error: {exc.message}") from None
+
+
+def _meshes(case: Case) -> dict[str, str]:
+    return {f"{MESH_DIR}/{name}": text
+            for name, text in bench_meshes(case.box.thickness, case.box.length, case.box.height).items()}
+
+
+def render_packing(case: Case) -> Deck:
+    """The packing alone (fill, settle, compress, hold, restart), to be shared by every case
+    with the same packing; its id (the cache key) hashes the deck and mesh texts, so any
+    change to what makes the packing, templates included, makes a new one."""
+    env = environment(case.templates)
+    files = {PACKING_DECK: _render(env, "packing.liggghts.j2", deck_context(case), case.templates), **_meshes(case)}
+    key = hashlib.sha256("".join(f"{k}\n{v}" for k, v in sorted(files.items())).encode()).hexdigest()[:16]
+    case_json = {"case_id": key, "kind": "packing", "name": f"packing-{case.name}", "asdem_version": __version__,
+                 "parameters": cfg.packing_parameters(case), "execution": case.execution.model_dump(mode="json"),
+                 "stages": [PACKING_DECK], "restart": RESTART_FILE}
+    return Deck(case_id=key, files=files, case_json=case_json)
+
+
+def render_case(case: Case, packing_key: str | None = None) -> Deck:
+    """Render every deck and mesh of a case. Pure: returns texts, writes nothing.
+
+    Without ``packing_key`` the case makes its own packing (``in.packing``). With it, the
+    case starts from that shared packing's restart (put in the case directory as
+    ``packing.restart`` before it runs): ``in.relax`` re-assigns the case's materials and
+    relaxes at the held plate, then both wave runs start from ``relaxed.restart``.
+    """
     env = environment(case.templates)
     ctx = deck_context(case)
     files: dict[str, str] = {}
-    try:
-        files[PACKING_DECK] = env.get_template("packing.liggghts.j2").render(ctx)
-        for run, deck in WAVE_DECKS.items():
-            amp = case.excitation.amplitude if run == "excited" else 0.0
-            files[deck] = env.get_template("wave.liggghts.j2").render(
-                ctx, run=run, amplitude=amp, record_file=RECORD_FILES[run])
-    except jinja2.TemplateNotFound as exc:
-        raise ConfigError(f"template {exc.name!r} not found in {[str(d) for d in template_search_path(case.templates)]}") from None
-    except jinja2.UndefinedError as exc:
-        raise ConfigError(f"template error: {exc.message}") from None
-    for name, text in bench_meshes(case.box.thickness, case.box.length, case.box.height).items():
-        files[f"{MESH_DIR}/{name}"] = text
-    cid = case_id(case)
+    if packing_key is None:
+        first, wave_restart = PACKING_DECK, RESTART_FILE
+        files[PACKING_DECK] = _render(env, "packing.liggghts.j2", ctx, case.templates)
+    else:
+        first, wave_restart = RELAX_DECK, RELAXED_RESTART
+        files[RELAX_DECK] = _render(env, "relax.liggghts.j2", ctx, case.templates, restart_file_out=RELAXED_RESTART)
+    for run, deck in WAVE_DECKS.items():
+        amp = case.excitation.amplitude if run == "excited" else 0.0
+        files[deck] = _render(env, "wave.liggghts.j2", {**ctx, "restart_file": wave_restart}, case.templates,
+                              run=run, amplitude=amp, record_file=RECORD_FILES[run])
+    files.update(_meshes(case))
+    cid = case_id(case, packing_key)
+    p = case.protocol
     case_json = {
         "case_id": cid,
         "name": case.name,
@@ -279,7 +320,9 @@ def render_case(case: Case) -> Deck:
         "wave": wave_meta(case),
         "indices": case.indices.model_dump(mode="json", exclude_none=True),
         "execution": case.execution.model_dump(mode="json"),
-        "stages": [PACKING_DECK, *WAVE_DECKS.values()],
+        "stages": [first, *WAVE_DECKS.values()],
         "records": dict(RECORD_FILES),
+        "shared_packing": packing_key,
+        "early_stop": {"margin": p.early_stop_margin} if p.early_stop else None,
     }
     return Deck(case_id=cid, files=files, case_json=case_json)

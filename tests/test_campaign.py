@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from orchestrator import calibrate as pipeline
+from orchestrator.casedir import write_json_atomic
 from orchestrator.campaign import SEED_OFFSET_PER_REPEAT, design_cases, load_campaign
 from orchestrator.design import Factor, box_behnken, plackett_burman
 from orchestrator.errors import ConfigError
@@ -66,11 +67,22 @@ class FakeExecutor:
 
     def __init__(self, fail: set[int] | None = None) -> None:
         self.ran: list[str] = []
+        self.packings: list[str] = []
         self.fail = fail or set()
 
     def run(self, case_dirs, on_finished, on_started=None):
         for d in case_dirs:
             meta = json.loads((Path(d) / "case.json").read_text())
+            if meta.get("kind") == "packing":
+                # a shared packing: 'make' its restart
+                (Path(d) / "packing.restart").write_bytes(meta["case_id"].encode())
+                self.packings.append(meta["case_id"])
+                record = RunRecord(meta["case_id"], "ok", "finished", 0.1, 0)
+                write_json_atomic(Path(d) / "run.json", record.to_json())
+                on_finished(d, record, None)
+                continue
+            if meta.get("shared_packing"):
+                assert (Path(d) / "packing.restart").is_file(), "case started without its shared packing"
             self.ran.append(meta["case_id"])
             if on_started:
                 on_started(d)
@@ -98,12 +110,34 @@ def test_pipeline_finds_the_factors_that_matter_and_hits_the_targets(tmp_path, f
     assert out["screening"]["fixed"] == {"soil.density": 2650.0, "soil.friction": 0.5, "soil.rolling_friction": 0.25}
     # 12 screening + 17 surface (3 factors, 5 centre points: each its own seed) + 3 verify
     assert len(fake.ran) == 12 + 17 + 3
+    # shared packings: one per packing seed (seed 1; PB repeats and centre points +1000 k)
+    assert len(fake.packings) == len(set(fake.packings)) == 5
     both = {r["response"]: r for r in out["verify"]["table"] if r["optimum"] == "all"}
     assert both["velocity"]["error_pct"] < 1.0
     assert both["dominant_frequency"]["error_pct"] < 1.0
     # the fits recover the true quadratic coefficient of G in the velocity
     coeffs = out["surface"]["fits"]["velocity"]["full"]["coefficients"]
     assert coeffs["soil.shear_modulus"] == pytest.approx(80, abs=1.0)
+
+
+def test_a_corrupt_shared_packing_is_rebuilt(tmp_path, fake):
+    loaded = load_campaign(write_campaign(tmp_path))
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    assert len(fake.packings) == 1  # the 12 PB points share the packing of seed 1
+    restart = next((loaded.workdir / "packings").glob("*/packing.restart"))
+    restart.write_bytes(b"cut short")
+    assert not pipeline.packing_ready(restart.parent)
+    changed = write_campaign(tmp_path, factors=dict(FACTORS, **{"soil.density": (1700, 3650)}))
+    pipeline.calibrate(load_campaign(changed), pipeline.RunOptions(live_progress=False, until="screening"))
+    # the changed density made new cases, but their packing (base soil) is the same key
+    assert fake.packings.count(restart.parent.name) == 2 and pipeline.packing_ready(restart.parent)
+
+
+def test_without_reuse_every_case_packs_its_own(tmp_path, fake):
+    loaded = load_campaign(write_campaign(tmp_path, extra="reuse_packings = false"))
+    fake_ids = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    assert fake.packings == [] and len(fake.ran) == 12
+    del fake_ids
 
 
 def test_rerun_skips_finished_cases_and_stages(tmp_path, fake):

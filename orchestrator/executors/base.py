@@ -39,9 +39,16 @@ def signal_preview(time, force) -> dict[str, list[float]]:
             "force": [float(f"{f:.6g}") for f in force[::step]], "units": {"time": "s", "force": "N"}}
 
 
+def _is_packing(case_dir: Path) -> bool:
+    try:
+        return json.loads((Path(case_dir) / "case.json").read_text()).get("kind") == "packing"
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+
+
 def evaluate(case_dir: Path, record: RunRecord) -> tuple[RunRecord, dict[str, Any] | None]:
     """The indices of a finished run (or None), and the record with its final status."""
-    if not record.ok:
+    if not record.ok or _is_packing(case_dir):
         return record, None
     from orchestrator.signals import case_signal_and_indices
 

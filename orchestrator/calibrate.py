@@ -151,7 +151,10 @@ def make_executor(loaded: LoadedCampaign, options: RunOptions, store: Store):
     ex = loaded.campaign.executor
     kind = options.executor or ex.kind
     if kind == "local":
+        # early stop runs a case's two wave runs side by side: two processes per case
+        base = loaded.base_case
         return LocalExecutor(jobs=options.jobs or ex.jobs, ranks_per_case=ex.ranks_per_case,
+                             processes_per_case=2 if base.protocol.early_stop else 1,
                              timeout=ex.timeout, retries=ex.retries)
     if kind == "slurm":
         from orchestrator.executors.slurm_adapter import SlurmCampaignExecutor
@@ -163,20 +166,16 @@ def make_executor(loaded: LoadedCampaign, options: RunOptions, store: Store):
 def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: list[PlannedCase],
                     options: RunOptions, console: Console) -> CasePlan:
     """Register a stage's design points, then run what is not done yet."""
+    if options.dry_run:
+        plan = plan_cases(planned, store.results(), options.retry_failed)
+        _print_plan(stage, planned, plan, console, detail=True)
+        return plan
     store.set_design_points(stage, [
         {"run": p.run, "replicate": p.replicate, "seed": p.seed, "case_id": p.case_id, "coded": p.coded,
          "natural": p.natural, "parameters": p.case.model_dump(mode="json"),
          "case_dir": case_dir_for(loaded, p.case_id)} for p in planned])
     plan = plan_cases(planned, store.results(), options.retry_failed)
-    console.print(f"[bold]{stage}[/]: {len(planned)} runs, {len(plan.skip)} done, {len(plan.run)} to run, "
-                  f"{len(plan.retry)} to retry, {len(plan.failed)} failed (kept; --retry-failed reruns them)",
-                  highlight=False)
-    if options.dry_run:
-        for what, items in (("run", plan.run), ("retry", plan.retry), ("skip", plan.skip), ("failed", plan.failed)):
-            for p in items:
-                console.print(f"  {what:6s} {p.case_id}  run {p.run} rep {p.replicate}  "
-                              + ", ".join(f"{k}={v:g}" for k, v in p.natural.items()), highlight=False)
-        return plan
+    _print_plan(stage, planned, plan, console, detail=False)
     todo: list[Path] = []
     executor_name = options.executor or loaded.campaign.executor.kind
     pending = []
@@ -291,6 +290,36 @@ def link_packing(source: Path, case_dir: Path) -> None:
     write_json_atomic(case_dir / PACKING_REPORT, report)
 
 
+def _print_plan(stage: str, planned: list[PlannedCase], plan: CasePlan, console: Console, detail: bool) -> None:
+    console.print(f"[bold]{stage}[/]: {len(planned)} runs, {len(plan.skip)} done, {len(plan.run)} to run, "
+                  f"{len(plan.retry)} to retry, {len(plan.failed)} failed"
+                  + (" (kept; --retry-failed reruns them)" if plan.failed else ""), highlight=False)
+    if not detail:
+        return
+    packings = {p.packing_key for p in plan.run + plan.retry if p.packing_key}
+    if packings:
+        console.print(f"  shared packings used: {len(packings)}", highlight=False)
+    for what, items in (("run", plan.run), ("retry", plan.retry), ("skip", plan.skip), ("failed", plan.failed)):
+        for p in items:
+            values = ", ".join(f"{k}={v:g}" for k, v in p.natural.items())
+            console.print(f"  {what:6s} {p.case_id}  run {p.run} rep {p.replicate} seed {p.seed}  {values}",
+                          highlight=False, soft_wrap=True)
+
+
+def liggghts_version() -> str | None:
+    """The version line LIGGGHTS prints (recorded with the campaign, for the report)."""
+    import subprocess
+
+    from orchestrator.launch import liggghts_command, run_environment
+
+    try:
+        out = subprocess.run([*liggghts_command(), "-h"], capture_output=True, text=True, timeout=30,
+                             stdin=subprocess.DEVNULL, env=run_environment())
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return next((line.strip() for line in out.stdout.splitlines() if "LIGGGHTS" in line and "Version" in line), None)
+
+
 def stage_table(store: Store, stage: str, responses: list[str], drop_failed: bool) -> tuple[pd.DataFrame, list[str]]:
     """The stage's results table with only finished rows; refuses missing runs unless
     ``drop_failed`` (then says which were dropped)."""
@@ -329,9 +358,12 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
     responses = list(c.responses)
     names = [f.name for f in c.factors]
     out: dict[str, Any] = {}
-    with Store(loaded.store_path) as store:
-        store.set_meta("campaign", {"name": c.name, "path": str(loaded.path), "campaign": c.model_dump(mode="json"),
-                                    "base_case": loaded.base_data})
+    # a dry run changes nothing: it reads the store if there is one, else plans in memory
+    store_path = ":memory:" if options.dry_run and not loaded.store_path.exists() else loaded.store_path
+    with Store(store_path) as store:
+        if not options.dry_run:
+            store.set_meta("campaign", {"name": c.name, "path": str(loaded.path), "campaign": c.model_dump(mode="json"),
+                                        "base_case": loaded.base_data, "liggghts_version": liggghts_version()})
 
         # 1. screening -----------------------------------------------------------------
         factors = [f.factor for f in c.factors]

@@ -168,6 +168,10 @@ class LoadedCampaign:
     base_data: dict[str, Any]
 
     @property
+    def base_case(self) -> cfg.Case:
+        return cfg.case_from_dict(self.base_data, "base case")
+
+    @property
     def store_path(self) -> Path:
         return self.path.with_suffix(".sqlite")
 
@@ -237,8 +241,7 @@ def _case_at(base: dict[str, Any], values: dict[str, float], what: str) -> cfg.C
 def packing_case(loaded: LoadedCampaign, case: cfg.Case) -> cfg.Case:
     """The case whose packing deck makes ``case``'s shared packing: the same geometry,
     particles, seed and fill protocol, with the base case's (reference) soil."""
-    reference = cfg.case_from_dict(loaded.base_data, "base case")
-    return case.model_copy(update={"soil": reference.soil})
+    return case.model_copy(update={"soil": loaded.base_case.soil})
 
 
 def _planned(loaded: LoadedCampaign, stage: str, run: int, replicate: int, seed: int, coded: dict[str, float],

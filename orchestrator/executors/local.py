@@ -21,15 +21,17 @@ from orchestrator.models import RunRecord
 RETRYABLE = ("failed", "timeout", "lost-particles")
 
 
-def default_jobs(ranks_per_case: int = 1) -> int:
-    """Cores / ranks per case, at least 1."""
-    return max(1, (os.cpu_count() or 1) // max(1, ranks_per_case))
+def default_jobs(ranks_per_case: int = 1, processes_per_case: int = 1) -> int:
+    """Cores / (ranks x processes per case), at least 1: no oversubscription."""
+    return max(1, (os.cpu_count() or 1) // max(1, ranks_per_case * processes_per_case))
 
 
 @dataclass
 class LocalExecutor:
     jobs: int | None = None
     ranks_per_case: int = 1
+    #: LIGGGHTS processes a case runs at once (2 with early stop: its wave runs side by side)
+    processes_per_case: int = 1
     timeout: float = 1800.0
     retries: int = 0
     name: str = "local"
@@ -45,7 +47,7 @@ class LocalExecutor:
     def run(self, case_dirs: Sequence[Path], on_finished: OnCaseFinished,
             on_started: Callable[[Path], None] | None = None) -> None:
         """Run every case; call ``on_finished`` in this thread as each ends."""
-        jobs = self.jobs or default_jobs(self.ranks_per_case)
+        jobs = self.jobs or default_jobs(self.ranks_per_case, self.processes_per_case)
         pending = list(case_dirs)
         with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="asdem-case") as pool:
             running: dict[Future, Path] = {}

@@ -1,0 +1,37 @@
+"""Shared pieces of the benchmarks (run on demand, never in CI; each prints JSON)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+CASES = REPO / "cases"
+
+
+def machine() -> dict:
+    return {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+
+
+def timed(argv: list[str], cwd: Path | None = None, env: dict | None = None) -> float:
+    """Wall time (s) of one command, which must succeed."""
+    start = time.perf_counter()
+    subprocess.run(argv, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env={**os.environ, **(env or {})})
+    return time.perf_counter() - start
+
+
+def summary(values: list[float]) -> dict:
+    return {"min": min(values), "median": statistics.median(values), "max": max(values), "runs": values}
+
+
+def emit(result: dict) -> None:
+    result["machine"] = machine()
+    json.dump(result, sys.stdout, indent=2)
+    sys.stdout.write("\n")

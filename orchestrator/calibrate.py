@@ -28,13 +28,12 @@ from orchestrator.casedir import write_case_dir, write_json_atomic
 from orchestrator.errors import ConfigError
 from orchestrator.executors.base import evaluate, read_run_record
 from orchestrator.executors.local import LocalExecutor
-from orchestrator.models import RunRecord
+from orchestrator.models import STAGES, RunRecord  # noqa: F401  (STAGES: re-exported)
 from orchestrator.progress import CaseProgress
 from orchestrator.launch import PACKING_REPORT
 from orchestrator.render import RESTART_FILE, render_case, render_packing
 from orchestrator.store import Store
 
-STAGES = ("screening", "steepest_ascent", "surface", "optimize", "verify")
 
 
 @dataclass(frozen=True)
@@ -74,7 +73,8 @@ def plan_cases(planned: list[PlannedCase], results: dict[str, Any], retry_failed
             plan.run.append(p)
         elif row.ok:
             plan.skip.append(p)
-        elif retry_failed:
+        elif retry_failed or row.status == "cancelled":
+            # a cancelled job (scancel, preemption) is no fault of the case: always rerun
             plan.retry.append(p)
         else:
             plan.failed.append(p)

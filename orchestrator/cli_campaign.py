@@ -9,10 +9,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from orchestrator import calibrate as pipeline
-from orchestrator.campaign import load_campaign
 from orchestrator.errors import ConfigError
-from orchestrator.store import Store
+from orchestrator.models import STAGES
+
+# The pipeline (statsmodels, scipy, pandas) is imported inside the commands: `asdem run`,
+# `asdem --help` and friends should not pay for it.
 
 console = Console()
 
@@ -47,8 +48,11 @@ def calibrate_cmd(
     stored in CAMPAIGN.sqlite beside the campaign file; rerunning the same command skips
     what is done and resumes at the first unfinished stage.
     """
-    if until not in (None, *pipeline.STAGES):
-        raise ConfigError(f"--until {until!r}: choose one of {', '.join(pipeline.STAGES)}")
+    from orchestrator import calibrate as pipeline
+    from orchestrator.campaign import load_campaign
+
+    if until not in (None, *STAGES):
+        raise ConfigError(f"--until {until!r}: choose one of {', '.join(STAGES)}")
     if executor not in (None, "local", "slurm"):
         raise ConfigError(f"--executor {executor!r}: choose local or slurm")
     loaded = load_campaign(campaign_file)
@@ -68,6 +72,9 @@ def calibrate_cmd(
 
 def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TOML).")) -> None:
     """Show where a campaign stands: stages done, cases per status, failures and why."""
+    from orchestrator import calibrate as pipeline
+    from orchestrator.campaign import load_campaign
+
     loaded = load_campaign(campaign_file)
     st = pipeline.status(loaded)
     console.print(f"store: {st['store']}")
@@ -75,7 +82,7 @@ def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TO
     table.add_column("stage")
     table.add_column("status")
     done = {s["name"]: s["status"] for s in st["stages"]}
-    for name in pipeline.STAGES:
+    for name in STAGES:
         counts = st["cases"].get(name, {})
         cases = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
         table.add_row(name, done.get(name, "not started") + (f"  ({cases})" if cases else ""))
@@ -90,6 +97,9 @@ def export_cmd(
     out: Path = typer.Option(..., "-o", "--out", help="results.csv or results.parquet"),
 ) -> None:
     """Export the campaign's results table (every design point and its result) to CSV or parquet."""
+    from orchestrator.campaign import load_campaign
+    from orchestrator.store import Store
+
     loaded = load_campaign(campaign_file)
     if not loaded.store_path.exists():
         raise ConfigError(f"{loaded.store_path}: no results yet (run asdem calibrate first)")

@@ -14,7 +14,6 @@ from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
-import pandas as pd
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -101,7 +100,9 @@ def _levels(specs: list[str] | None) -> dict[str, tuple[float, float]]:
     return out
 
 
-def _read_table(path: Path) -> pd.DataFrame:
+def _read_table(path: Path) -> "pd.DataFrame":
+    import pandas as pd
+
     if not path.is_file():
         raise ConfigError(f"table {str(path)!r} does not exist")
     try:

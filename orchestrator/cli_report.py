@@ -7,7 +7,6 @@ from typing import Optional
 
 import typer
 
-from orchestrator.campaign import load_campaign
 from orchestrator.errors import ConfigError
 
 
@@ -19,6 +18,8 @@ def report_cmd(
     """Write the calibration report (report.html with figures/*.png beside it, and
     summary.md) from the campaign store alone."""
     from orchestrator.report import write_report
+
+    from orchestrator.campaign import load_campaign
 
     loaded = load_campaign(campaign_file)
     if not loaded.store_path.exists():

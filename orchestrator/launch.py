@@ -30,6 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from orchestrator.casedir import read_case_json, write_json_atomic
 from orchestrator.errors import OutputError
 from orchestrator.models import RunRecord, StageResult
@@ -328,9 +330,16 @@ def stage_outcome(result: StageResult, timeout: float) -> tuple[str, str]:
     return "ok", "finished"
 
 
+#: A first wave weaker than this fraction of the drive (the exciter force difference) is
+#: not the wave: DEM carries an exponentially small precursor (one contact per step, here
+#: 1e-12 N against a 1e-3 N wave) long before the wave itself arrives.
+EARLY_STOP_MIN_AMPLITUDE = 1e-6
+
+
 def early_stop_rule(meta: dict[str, Any], margin: float) -> Callable[[str, str], float | None]:
     """Stop once the first-wave gate is complete and the records reach ``margin`` gate
-    lengths past its end (computed by the real indices code on the records so far)."""
+    lengths past its end (computed by the real indices code on the records so far), the
+    first wave being at least EARLY_STOP_MIN_AMPLITUDE of the drive."""
     from orchestrator.indices import IndexSettings, compute_indices
     from orchestrator.signals import parse_record, receiver_signal
 
@@ -339,8 +348,8 @@ def early_stop_rule(meta: dict[str, Any], margin: float) -> Callable[[str, str],
 
     def rule(reference_text: str, excited_text: str) -> float | None:
         try:
-            sig = receiver_signal(parse_record(excited_text, "excited"), parse_record(reference_text, "reference"),
-                                  dt=wave["dt"])
+            excited, reference = parse_record(excited_text, "excited"), parse_record(reference_text, "reference")
+            sig = receiver_signal(excited, reference, dt=wave["dt"])
         except OutputError:
             return None
         if sig.time[-1] <= 0:
@@ -348,6 +357,9 @@ def early_stop_rule(meta: dict[str, Any], margin: float) -> Callable[[str, str],
         ind = compute_indices(sig, wave["path_length"], wave["frequency"], settings)
         gate = ind.gate
         if gate is None or not gate.complete or "no_arrival" in ind.flags:
+            return None
+        drive = float(np.max(np.abs(np.asarray(excited.exciter_fy) - np.asarray(reference.exciter_fy))))
+        if not abs(ind.first_peak_amplitude) >= EARLY_STOP_MIN_AMPLITUDE * drive:
             return None
         stop = gate.end + margin * (gate.end - gate.start)
         return float(sig.time[-1]) if sig.time[-1] >= stop else None

@@ -203,6 +203,11 @@ class Store:
             c.execute("UPDATE slurm_jobs SET state = ? WHERE job_id = ? AND array_index = ?",
                       (state, job_id, array_index))
 
+    def slurm_state(self, job_id: str, array_index: int) -> str | None:
+        row = self.conn.execute("SELECT state FROM slurm_jobs WHERE job_id = ? AND array_index = ?",
+                                (job_id, array_index)).fetchone()
+        return row["state"] if row else None
+
     def slurm_tasks(self, open_only: bool = True) -> list[dict[str, Any]]:
         sql = "SELECT * FROM slurm_jobs"
         if open_only:

@@ -415,8 +415,7 @@ def test_task_that_dies_without_run_json_is_failed(slurm_cluster, tmp_path):
 def test_smoke_case_on_slurm(slurm_cluster, tmp_path):
     """The real smoke case, rendered by `asdem render`, run by the default task command."""
     import shutil
-    if not shutil.which("liggghts"):
-        pytest.skip("no liggghts on PATH")
+    assert shutil.which("liggghts"), "liggghts is not installed: apt-get install liggghts (CI installs it)"
     repo = Path(__file__).resolve().parents[1]
     case = tmp_path / "smoke"
     subprocess.run([sys.executable, "-m", "orchestrator.cli", "render",

@@ -28,6 +28,10 @@ def read_run_record(case_dir: Path) -> RunRecord | None:
         return None
 
 
+#: Flags that make a result unusable for the analysis (status "flagged"; the indices are
+#: still stored and reported). Softer flags (pickers_disagree, low_snr, ...) only warn.
+SEVERE_FLAGS = ("implausible_velocity", "frequency_at_search_edge")
+
 #: samples of the received signal kept in the store, so reports need no case directory
 PREVIEW_POINTS = 800
 
@@ -58,6 +62,10 @@ def evaluate(case_dir: Path, record: RunRecord) -> tuple[RunRecord, dict[str, An
         return replace(record, status="bad-output", reason=str(exc)), None
     indices = ind.to_json()
     indices["signal_preview"] = signal_preview(signal.time, signal.force)
+    severe = [f for f in indices.get("flags", []) if f in SEVERE_FLAGS]
+    if severe:
+        details = "; ".join(indices.get("flag_details", {}).get(f, f) for f in severe)
+        return replace(record, status="flagged", reason=f"indices not usable: {details}"), indices
     for key in ("velocity", "dominant_frequency"):
         value = indices.get(key)
         if value is None or not math.isfinite(value):

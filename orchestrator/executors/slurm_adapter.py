@@ -18,6 +18,8 @@ from orchestrator.executors.base import OnCaseFinished, evaluate, read_run_recor
 from orchestrator.executors.slurm import SlurmExecutor, SlurmSettings, SlurmTaskState, Submission, load_submissions
 from orchestrator.models import RunRecord
 
+#: slurm_jobs states of a task whose outcome has not been recorded yet
+OPEN_STATES = ("SUBMITTED", "PENDING", "RUNNING", None)
 _STATUS_OF_CATEGORY = {"cancelled": "cancelled", "timeout": "timeout", "failed": "failed"}
 
 
@@ -58,6 +60,9 @@ class SlurmCampaignExecutor:
             on_started: Callable[[Path], None] | None = None) -> None:
         def finished(case_dir: Path, state: SlurmTaskState) -> None:
             if self.store is not None and state.array_index is not None:
+                # an old attempt is reported again on resume: record each attempt once
+                if self.store.slurm_state(state.job_id, state.array_index) not in OPEN_STATES:
+                    return
                 self.store.set_slurm_state(state.job_id, state.array_index, state.state)
             record, indices = evaluate(case_dir, record_from_state(case_dir, state))
             on_finished(Path(case_dir), record, indices)

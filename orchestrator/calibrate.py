@@ -401,8 +401,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             out["steepest_ascent"] = result
             if result.get("centre"):
                 centre = result["centre"]
-                surface_factors = [doe.Factor(f.name, centre[f.name] - f.half_range, centre[f.name] + f.half_range)
-                                   for f in surface_factors]
+                surface_factors = [_recentred(loaded, f, centre[f.name]) for f in surface_factors]
 
         # 3. response surface ------------------------------------------------------------
         s = c.surface
@@ -512,6 +511,22 @@ def _coded_bounds(factors: list[doe.Factor], widen: dict[str, tuple[float, float
         else:
             out.append((-1.0, 1.0))
     return out
+
+
+def _recentred(loaded: LoadedCampaign, f: doe.Factor, centre: float) -> doe.Factor:
+    """The factor's range moved to ``centre``, narrowed (by 20 % steps) until both ends
+    give valid cases (e.g. a Poisson's ratio below 0.5)."""
+    from orchestrator.campaign import case_at
+
+    half = f.half_range
+    for _ in range(20):
+        try:
+            for level in (centre - half, centre + half):
+                case_at(loaded.base_data, {f.name: level}, f"{f.name} = {level:g}")
+            return doe.Factor(f.name, centre - half, centre + half)
+        except ConfigError:
+            half *= 0.8
+    raise ConfigError(f"steepest ascent: no valid range around {f.name} = {centre:g}")
 
 
 def _steepest_ascent(loaded, store, options, console, kept, fixed, screening) -> dict[str, Any]:

@@ -226,11 +226,11 @@ def load_campaign(path: Path, overrides: list[str] | None = None) -> LoadedCampa
     cfg.case_from_dict(base, str(base_path))
     for f in campaign.factors:
         for level in (f.low, f.high):
-            _case_at(base, {f.name: level}, f"factor {f.name} = {level}")
+            case_at(base, {f.name: level}, f"factor {f.name} = {level}")
     return LoadedCampaign(campaign, path, base)
 
 
-def _case_at(base: dict[str, Any], values: dict[str, float], what: str) -> cfg.Case:
+def case_at(base: dict[str, Any], values: dict[str, float], what: str) -> cfg.Case:
     data = cfg.apply_overrides(base, [f"{name}={json.dumps(float(v))}" for name, v in values.items()])
     try:
         return cfg.case_from_dict(data, what)
@@ -270,7 +270,7 @@ def design_cases(loaded: LoadedCampaign, stage: str, design: Design,
         for r, base_seed in enumerate(loaded.campaign.replicate_seeds, start=1):
             seed = base_seed + SEED_OFFSET_PER_REPEAT * repeat
             values = {**fixed, **nat, "particles.seed": seed}
-            case = _case_at(loaded.base_data, values, f"{stage} run {i + 1} replicate {r}")
+            case = case_at(loaded.base_data, values, f"{stage} run {i + 1} replicate {r}")
             out.append(_planned(loaded, stage, i + 1, r, seed, coded, {**fixed, **nat}, case))
     return out
 
@@ -282,7 +282,7 @@ def point_cases(loaded: LoadedCampaign, stage: str, points: list[dict[str, float
     for i, values in enumerate(points, start=1):
         coded = {n: (v - specs[n].mid) / (0.5 * (specs[n].high - specs[n].low)) for n, v in values.items() if n in specs}
         for r, seed in enumerate(loaded.campaign.replicate_seeds, start=1):
-            case = _case_at(loaded.base_data, {**values, "particles.seed": seed}, f"{stage} point {i} replicate {r}")
+            case = case_at(loaded.base_data, {**values, "particles.seed": seed}, f"{stage} point {i} replicate {r}")
             out.append(_planned(loaded, stage, i, r, seed, coded, dict(values), case))
     return out
 

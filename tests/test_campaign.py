@@ -281,3 +281,22 @@ def test_unknown_response_is_refused(tmp_path):
     """))
     with pytest.raises(ConfigError, match="loudness"):
         load_campaign(path)
+
+
+def test_steepest_ascent_moves_the_surface_design_towards_the_target(tmp_path, fake):
+    # a velocity target above the screening mean: the climb goes up in G and nu
+    extra = "[steepest_ascent]\nenabled = true\nstep = 0.25\nsteps = 3"
+    path = write_campaign(tmp_path, extra=extra)
+    text = path.read_text().replace("velocity = 470.0", "velocity = 480.0")
+    path.write_text(text)
+    out = pipeline.calibrate(load_campaign(path), pipeline.RunOptions(live_progress=False, until="surface"))
+    climb = out["steepest_ascent"]
+    assert len(climb["path"]) == 3
+    g = [p["soil.shear_modulus"] for p in climb["path"]]
+    assert g == sorted(g) and g[0] > 1.5e9  # uphill in G from the centre
+    surface = {f["name"]: f for f in out["surface"]["factors"]}
+    for name in ("soil.shear_modulus", "soil.poisson_ratio"):
+        low, high = surface[name]["low"], surface[name]["high"]
+        assert (low + high) / 2 == pytest.approx(climb["centre"][name])
+    # the Poisson's ratio range was narrowed to stay below 0.5
+    assert surface["soil.poisson_ratio"]["high"] < 0.5

@@ -8,6 +8,7 @@ stages it changes (its cases get new ids, never a stale result).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -262,6 +263,9 @@ def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor, 
     failures: dict[str, str] = {}
     if not todo:
         return failures
+    if isinstance(executor, LocalExecutor):
+        # a packing is one LIGGGHTS process (no side-by-side wave runs): fill the cores
+        executor = dataclasses.replace(executor, processes_per_case=1)
     with CaseProgress("packings", len(todo), console=Console(stderr=True), live=options.live_progress) as progress:
         def finished(directory: Path, record: RunRecord, _indices: dict | None) -> None:
             if record.ok and (directory / RESTART_FILE).is_file():

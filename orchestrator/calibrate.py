@@ -450,6 +450,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             optima = {}
             goal = {r: desirability.Goal(r, "target", target=t) for r, t in c.responses.items()}
             combos = {"all": responses} | ({f"{r} alone": [r] for r in responses} if len(responses) > 1 else {})
+            # labels: "all" = every target together; "<response> alone" = that target only
             for label, rs in combos.items():
                 opt = desirability.optimize({r: models[r] for r in rs}, [goal[r] for r in rs], bounds_coded=bounds,
                                             n_starts=c.optimize.n_starts, seed=c.optimize.seed,

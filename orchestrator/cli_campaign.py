@@ -15,15 +15,17 @@ from orchestrator.models import STAGES
 # The pipeline (statsmodels, scipy, pandas) is imported inside the commands: `asdem run`,
 # `asdem --help` and friends should not pay for it.
 
-console = Console()
+# wide enough for the verification table's labels when the output is not a terminal
+console = Console(width=None if Console().is_terminal else 110)
 
 
 def _verification(result: dict) -> Table:
     table = Table(title="Verification: predicted vs simulated vs measured")
     for col in ("optimum", "response", "predicted", "simulated", "measured", "error %"):
-        table.add_column(col, justify="right" if col not in ("optimum", "response") else "left")
+        left = col in ("optimum", "response")
+        table.add_column(col, justify="left" if left else "right", no_wrap=left)
     for row in result["table"]:
-        fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
+        fmt = lambda v: "-" if v is None else f"{v:.5g}"  # noqa: E731
         table.add_row(row["optimum"], row["response"], fmt(row["predicted"]), fmt(row["simulated"]),
                       fmt(row["measured"]), fmt(row["error_pct"]))
     return table

@@ -377,18 +377,17 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             screen_design = doe.full_factorial(factors, seed=c.screening.seed, randomize=c.screening.randomize)
         planned = design_cases(loaded, "screening", screen_design)
         key = inputs_hash("screening", [p.case_id for p in planned], c.alpha, c.screening)
-        result = _stage_done(store, "screening", key, options)
-        if result is None:
-            run_stage_cases(loaded, store, "screening", planned, options, console)
-            if options.dry_run:
-                return {"dry_run": True}
-            table, dropped = stage_table(store, "screening", responses, options.drop_failed)
+
+        def analyse_screening(table: pd.DataFrame) -> dict[str, Any]:
             screens = {r: analysis.screening_anova(table, factors, r, alpha=c.alpha) for r in responses}
             kept, reasons = keep_factors(screens, names, c.screening.keep, c.surface.min_factors, c.surface.max_factors)
-            result = {"design": screen_design.metadata(), "anova": {r: s.to_json() for r, s in screens.items()},
-                      "kept": kept, "reasons": reasons, "dropped": dropped,
-                      "fixed": {n: c.factor_spec(n).mid for n in names if n not in kept}}
-            store.save_stage("screening", key, "done", result)
+            return {"design": screen_design.metadata(), "anova": {r: s.to_json() for r, s in screens.items()},
+                    "kept": kept, "reasons": reasons, "fixed": {n: c.factor_spec(n).mid for n in names if n not in kept}}
+
+        result = _case_stage(store, loaded, options, console, "screening", planned, key, options.drop_failed,
+                             analyse_screening)
+        if result is None:
+            return {"dry_run": True}
         out["screening"] = result
         kept, fixed = result["kept"], result["fixed"]
         console.print(f"screening: going on with {', '.join(kept)}; fixed at mid levels: "
@@ -415,12 +414,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             surf_design = doe.central_composite(surface_factors, center=s.center, seed=s.seed, randomize=s.randomize)
         planned = design_cases(loaded, "surface", surf_design, fixed=fixed)
         key = inputs_hash("surface", [p.case_id for p in planned], s, c.alpha)
-        result = _stage_done(store, "surface", key, options)
-        if result is None:
-            run_stage_cases(loaded, store, "surface", planned, options, console)
-            if options.dry_run:
-                return {"dry_run": True}
-            table, dropped = stage_table(store, "surface", responses, options.drop_failed)
+
+        def analyse_surface(table: pd.DataFrame) -> dict[str, Any]:
             fits = {}
             for r in responses:
                 full = analysis.fit_surface(table, surface_factors, r, model=s.model)
@@ -431,9 +426,13 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
                     entry.update(reduced=red.to_json(), reduced_equation_coded=red.equation("coded"),
                                  reduced_equation_natural=red.equation("natural"))
                 fits[r] = entry
-            result = {"design": surf_design.metadata(), "fits": fits, "dropped": dropped,
-                      "factors": [{"name": f.name, "low": f.low, "high": f.high} for f in surface_factors]}
-            store.save_stage("surface", key, "done", result)
+            return {"design": surf_design.metadata(), "fits": fits,
+                    "factors": [{"name": f.name, "low": f.low, "high": f.high} for f in surface_factors]}
+
+        result = _case_stage(store, loaded, options, console, "surface", planned, key, options.drop_failed,
+                             analyse_surface)
+        if result is None:
+            return {"dry_run": True}
         out["surface"] = result
         if on_stage:
             on_stage("surface")
@@ -474,27 +473,43 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
         planned = point_cases(loaded, "verify", points)
         key = inputs_hash("verify", [p.case_id for p in planned], c.responses)
-        result = _stage_done(store, "verify", key, options)
-        if result is None:
-            run_stage_cases(loaded, store, "verify", planned, options, console)
-            if options.dry_run:
-                return {"dry_run": True}
-            table, dropped = stage_table(store, "verify", responses, True)
+
+        def analyse_verification(table: pd.DataFrame) -> dict[str, Any]:
             simulated = {}
             for i, label in enumerate(labels, start=1):
-                rows = table[table["run"] == i]
+                rows = table[table["run"] == i]  # the replicates of this optimum
                 if len(rows):
                     simulated[label] = {r: float(rows[r].mean()) for r in responses}
                     simulated[label]["plate_stress"] = float(rows["plate_stress"].mean())
-            result = {"points": dict(zip(labels, points)), "simulated": simulated, "dropped": dropped,
-                      "table": verification_table(optima, simulated, c.responses)}
-            store.save_stage("verify", key, "done", result)
+            return {"points": dict(zip(labels, points)), "simulated": simulated,
+                    "table": verification_table(optima, simulated, c.responses)}
+
+        result = _case_stage(store, loaded, options, console, "verify", planned, key, True, analyse_verification)
+        if result is None:
+            return {"dry_run": True}
         out["verify"] = result
         if on_stage:
             on_stage("verify")
         if options.until == "verify":
             return out
     return out
+
+
+def _case_stage(store: Store, loaded: LoadedCampaign, options: RunOptions, console: Console, name: str,
+                planned: list[PlannedCase], key: str, drop_failed: bool,
+                analyse: Callable[[pd.DataFrame], dict[str, Any]]) -> dict[str, Any] | None:
+    """One stage that runs cases: its stored result if its inputs are unchanged, else run
+    what is missing, analyse the finished rows, store the result. None on a dry run."""
+    result = _stage_done(store, name, key, options)
+    if result is not None:
+        return result
+    run_stage_cases(loaded, store, name, planned, options, console)
+    if options.dry_run:
+        return None
+    table, dropped = stage_table(store, name, list(loaded.campaign.responses), drop_failed)
+    result = {**analyse(table), "dropped": dropped}
+    store.save_stage(name, key, "done", result)
+    return result
 
 
 def _surface_models(table: pd.DataFrame, factors: list[doe.Factor], responses: list[str], model: str,
@@ -555,22 +570,19 @@ def _steepest_ascent(loaded, store, options, console, kept, fixed, screening) ->
         points.append({**fixed, **{s.name: s.mid + x * 0.5 * (s.high - s.low) for s, x in zip(specs, coded)}})
     planned = point_cases(loaded, "steepest_ascent", points)
     key = inputs_hash("steepest_ascent", [p.case_id for p in planned])
-    done = _stage_done(store, "steepest_ascent", key)
-    if done is not None:
-        return done
-    run_stage_cases(loaded, store, "steepest_ascent", planned, options, console)
-    table, _ = stage_table(store, "steepest_ascent", list(c.responses), True)
-    best, best_err = None, math.inf
-    for i, point in enumerate(points, start=1):
-        rows = table[table["run"] == i]
-        if not len(rows):
-            continue
-        err = sum(abs(rows[r].mean() - t) / abs(t) for r, t in c.responses.items())
-        if err < best_err:
-            best, best_err = point, err
-    result = {"path": points, "centre": {n: best[n] for n in kept} if best else None, "error": best_err}
-    store.save_stage("steepest_ascent", key, "done", result)
-    return result
+
+    def analyse_climb(table: pd.DataFrame) -> dict[str, Any]:
+        best, best_err = None, math.inf
+        for i, point in enumerate(points, start=1):
+            rows = table[table["run"] == i]
+            if not len(rows):
+                continue
+            err = sum(abs(rows[r].mean() - t) / abs(t) for r, t in c.responses.items())
+            if err < best_err:
+                best, best_err = point, err
+        return {"path": points, "centre": {n: best[n] for n in kept} if best else None, "error": best_err}
+
+    return _case_stage(store, loaded, options, console, "steepest_ascent", planned, key, True, analyse_climb) or {}
 
 
 def status(loaded: LoadedCampaign) -> dict[str, Any]:

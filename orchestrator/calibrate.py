@@ -195,8 +195,9 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
     for p in pending:
         directory = case_dir_for(loaded, p.case_id)
         if p.packing_key in packing_failures:
-            store.record_result(RunRecord(p.case_id, "failed", f"shared packing {p.packing_key} failed: "
-                                          f"{packing_failures[p.packing_key]}", 0.0), None, executor=executor_name)
+            status, why = packing_failures[p.packing_key]
+            store.record_result(RunRecord(p.case_id, status, f"shared packing {p.packing_key} {status}: {why}", 0.0),
+                                None, executor=executor_name)
             continue
         if _rendered_id(directory) != p.case_id:
             # same id = same decks: a directory that is already there (perhaps being run by
@@ -245,9 +246,10 @@ def packing_ready(directory: Path) -> bool:
     return digest.read_text().strip() == _sha256(restart)
 
 
-def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor, options: RunOptions) -> dict[str, str]:
+def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor,
+                    options: RunOptions) -> dict[str, tuple[str, str]]:
     """Build every shared packing these cases need that is not in the cache (in parallel
-    through the executor); returns {key: reason} of those that failed."""
+    through the executor); returns {key: (status, reason)} of those that failed."""
     needed: dict[str, PlannedCase] = {}
     for p in cases:
         needed.setdefault(p.packing_key, p)
@@ -260,7 +262,7 @@ def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor, 
         assert deck.case_id == key, "packing key changed between planning and running"
         write_case_dir(deck, directory)  # a stale or corrupt one is replaced whole
         todo.append(directory)
-    failures: dict[str, str] = {}
+    failures: dict[str, tuple[str, str]] = {}
     if not todo:
         return failures
     if isinstance(executor, LocalExecutor):
@@ -271,7 +273,7 @@ def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor, 
             if record.ok and (directory / RESTART_FILE).is_file():
                 (directory / PACKING_HASH).write_text(_sha256(directory / RESTART_FILE) + "\n")
             else:
-                failures[directory.name] = record.reason
+                failures[directory.name] = (record.status if record.status != "ok" else "failed", record.reason)
             stress = record.packing.get("plate_stress")
             progress.finished(directory, record.status, record.reason, record.wall_time,
                               f"plate stress {stress:.3g} Pa" if stress is not None else "")

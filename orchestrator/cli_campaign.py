@@ -49,6 +49,9 @@ def calibrate_cmd(
     -> verification runs -> predicted vs simulated vs measured. Every case and stage is
     stored in CAMPAIGN.sqlite beside the campaign file; rerunning the same command skips
     what is done and resumes at the first unfinished stage.
+
+    Example: asdem calibrate cases/demo-calibration.toml --dry-run (then without
+    --dry-run); asdem status cases/demo-calibration.toml shows progress and failures.
     """
     from orchestrator import calibrate as pipeline
     from orchestrator.campaign import load_campaign

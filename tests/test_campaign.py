@@ -300,3 +300,12 @@ def test_steepest_ascent_moves_the_surface_design_towards_the_target(tmp_path, f
         assert (low + high) / 2 == pytest.approx(climb["centre"][name])
     # the Poisson's ratio range was narrowed to stay below 0.5
     assert surface["soil.poisson_ratio"]["high"] < 0.5
+
+
+@pytest.mark.parametrize("name", ["demo-calibration.toml", "paper-calibration.toml"])
+def test_shipped_campaigns_validate_with_every_design_case(name):
+    from orchestrator.design import plackett_burman
+
+    loaded = load_campaign(REPO / "cases" / name)
+    cases = design_cases(loaded, "screening", plackett_burman([f.factor for f in loaded.campaign.factors]))
+    assert len(cases) == 12 and all(c.packing_key for c in cases)

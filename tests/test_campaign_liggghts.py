@@ -31,8 +31,11 @@ def liggghts_present():
 
 def campaign(tmp: Path, factors: dict[str, tuple[float, float]], extra: str = "", base: Path = MICRO) -> Path:
     tmp.mkdir(parents=True, exist_ok=True)
+    # top-level keys of ``extra`` (before its first [table]) go before the tables
+    head, _, tables = extra.partition("[")
+    tables = "[" + tables if tables else ""
     lines = ['name = "t"', f'base_case = "{base}"', "responses = { velocity = 500.0, dominant_frequency = 10000.0 }",
-             '[screening]', 'design = "factorial"', 'randomize = false', extra]
+             head, '[screening]', 'design = "factorial"', 'randomize = false', tables]
     for name, (lo, hi) in factors.items():
         lines += ["[[factors]]", f'name = "{name}"', f"low = {lo}", f"high = {hi}"]
     path = tmp / "t.toml"
@@ -94,7 +97,8 @@ def test_failures_are_recorded_with_their_reasons_while_the_others_finish(tmp_pa
     base = tmp_path / "base.toml"
     base.write_text(MICRO.read_text().replace('name = "micro"', f'name = "micro"\ntemplates = "{templates}"'))
     factors = {"soil.density": (2000, 3000), "protocol.fill_duration": (0.05, 0.6)}
-    path = campaign(tmp_path / "c", factors, "[executor]\njobs = 2\ntimeout = 20", base=base)
+    # every case packs its own soil here, so each failure is its own
+    path = campaign(tmp_path / "c", factors, "reuse_packings = false\n[executor]\njobs = 2\ntimeout = 20", base=base)
     run = calibrate(path, timeout=600)
     # the design is incomplete: the analysis refuses it and says which runs are missing
     assert run.returncode == 2
@@ -116,6 +120,21 @@ def test_missing_binary_is_recorded_as_such(tmp_path):
     assert run.returncode == 2
     with Store(path.with_suffix(".sqlite")) as store:
         attempts = store.attempts()
+    # the shared packing cannot be made: every case says so, with the packing's reason
     assert len(attempts) == 4
     assert {a["status"] for a in attempts} == {"missing-binary"}
-    assert all("no-such-liggghts" in a["reason"] for a in attempts)
+    assert all("no-such-liggghts" in a["reason"] and "shared packing" in a["reason"] for a in attempts)
+
+
+def test_a_failing_shared_packing_fails_its_cases_with_its_reason(tmp_path):
+    path = campaign(tmp_path / "p", {"soil.density": (2000, 3000), "protocol.fill_duration": (0.05, 0.6)},
+                    "[executor]\njobs = 2\ntimeout = 15")
+    run = calibrate(path, timeout=600)
+    assert run.returncode == 2
+    rows = table(path)
+    # fill_duration decides the packing: the long fill's packing times out, its two cases
+    # are recorded as such; the short fill's two cases finish
+    assert sorted(rows["status"]) == ["ok", "ok", "timeout", "timeout"]
+    with Store(path.with_suffix(".sqlite")) as store:
+        reasons = [a["reason"] for a in store.attempts() if a["status"] == "timeout"]
+    assert all("shared packing" in r and "timeout" in r for r in reasons)

@@ -12,7 +12,8 @@ from orchestrator import config as cfg
 from orchestrator.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
-CASE_FILES = sorted((ROOT / "cases").glob("*.toml"))
+CASE_FILES = [p for p in sorted((ROOT / "cases").glob("*.toml")) if not p.name.endswith("-calibration.toml")]
+# campaign files are validated by tests/test_campaign.py
 
 
 def refused(data: dict) -> str:

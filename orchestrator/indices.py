@@ -84,7 +84,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy import fft as sfft
-from scipy.signal import windows
 
 from orchestrator.errors import ConfigError
 
@@ -448,6 +447,23 @@ def padded_length(n: int, dt: float, resolution: float) -> int:
     return int(sfft.next_fast_len(max(n, int(math.ceil(1.0 / (dt * resolution)))), real=True))
 
 
+def tukey_window(n: int, alpha: float) -> np.ndarray:
+    """The symmetric Tukey window, as ``scipy.signal.windows.tukey(n, alpha)`` (tested
+    equal): written out because importing ``scipy.signal`` costs half a second, paid by
+    every ``asdem run`` for one window."""
+    if alpha <= 0:
+        return np.ones(n)
+    if alpha >= 1:
+        return np.hanning(n)
+    x = np.arange(n) / (n - 1)
+    w = np.ones(n)
+    edge = alpha / 2
+    rising, falling = x < edge, x > 1 - edge
+    w[rising] = 0.5 * (1 + np.cos(np.pi * (2 * x[rising] / alpha - 1)))
+    w[falling] = 0.5 * (1 + np.cos(np.pi * (2 * x[falling] / alpha - 2 / alpha + 1)))
+    return w
+
+
 def amplitude_spectrum(x: np.ndarray, dt: float, tukey_alpha: float,
                        resolution: float, nfft: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """Tukey-tapered, zero-padded amplitude spectrum ``(freq Hz, |DFT| x dt in N s, nfft)``.
@@ -458,7 +474,7 @@ def amplitude_spectrum(x: np.ndarray, dt: float, tukey_alpha: float,
     n = x.size
     if nfft is None:
         nfft = padded_length(n, dt, resolution)
-    w = windows.tukey(n, tukey_alpha) if n > 1 else np.ones(n)
+    w = tukey_window(n, tukey_alpha) if n > 1 else np.ones(n)
     amp = np.abs(sfft.rfft(x * w, n=nfft)) * dt
     return sfft.rfftfreq(nfft, dt), amp, nfft
 

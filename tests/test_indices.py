@@ -323,3 +323,13 @@ def test_real_smoke_record_reproduces_recorded_indices(tmp_path):
 
     png = save_indices_plot(sig, ind, tmp_path / "smoke.png")
     assert png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("n", [2, 3, 8, 21, 544, 1215])
+@pytest.mark.parametrize("alpha", [0.0, 0.1, 0.25, 0.5, 0.99, 1.0])
+def test_tukey_window_equals_scipy(n, alpha):
+    from scipy.signal import windows
+
+    from orchestrator.indices import tukey_window
+
+    np.testing.assert_allclose(tukey_window(n, alpha), windows.tukey(n, alpha), rtol=0, atol=1e-12)

@@ -36,7 +36,9 @@ def main() -> None:
     assert run_case(packing).ok
     rows = []
     for dt in STEPS:
-        case = load_case(args.case, ["protocol.early_stop=false", f"protocol.wave_time_step={dt}"])
+        # the record is sampled every max(dt, 1e-7 s): a sample is a whole number of steps
+        case = load_case(args.case, ["protocol.early_stop=false", f"protocol.wave_time_step={dt}",
+                                     f"receiver.sampling_interval={max(dt, 1e-7)}"])
         d = write_case_dir(render_case(case, packing_key="bench"), work / f"dt{dt:g}")
         shutil.copy(packing / "packing.restart", d / "packing.restart")
         start = time.perf_counter()

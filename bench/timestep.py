@@ -32,14 +32,15 @@ def main() -> None:
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="asdem-timestep-"))
     base = load_case(args.case, ["protocol.early_stop=false"])
-    packing = write_case_dir(render_packing(base), work / "packing")
+    # one compressed packing; every wave step starts from it (re-assigned soil, relaxed)
+    packing = write_case_dir(render_packing(base, "compressed"), work / "packing")
     assert run_case(packing).ok
     rows = []
     for dt in STEPS:
         # the record is sampled every max(dt, 1e-7 s): a sample is a whole number of steps
         case = load_case(args.case, ["protocol.early_stop=false", f"protocol.wave_time_step={dt}",
                                      f"receiver.sampling_interval={max(dt, 1e-7)}"])
-        d = write_case_dir(render_case(case, packing_key="bench"), work / f"dt{dt:g}")
+        d = write_case_dir(render_case(case, packing_key="bench", level="compressed"), work / f"dt{dt:g}")
         shutil.copy(packing / "packing.restart", d / "packing.restart")
         start = time.perf_counter()
         rec = run_case(d)

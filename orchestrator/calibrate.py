@@ -202,7 +202,7 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
         if _rendered_id(directory) != p.case_id:
             # same id = same decks: a directory that is already there (perhaps being run by
             # a queued Slurm task) is left as it is
-            write_case_dir(render_case(p.case, p.packing_key), directory)
+            write_case_dir(render_case(p.case, p.packing_key, p.packing_level), directory)
         if p.packing_key:
             link_packing(packing_dir(loaded, p.packing_key), directory)
         todo.append(directory)
@@ -237,10 +237,17 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _restart_name(directory: Path) -> str:
+    try:
+        return json.loads((directory / "case.json").read_text()).get("restart", RESTART_FILE)
+    except (FileNotFoundError, json.JSONDecodeError):
+        return RESTART_FILE
+
+
 def packing_ready(directory: Path) -> bool:
     """A finished packing whose restart is the one that was written (not stale, not cut)."""
     record = read_run_record(directory)
-    restart, digest = directory / RESTART_FILE, directory / PACKING_HASH
+    restart, digest = directory / _restart_name(directory), directory / PACKING_HASH
     if record is None or not record.ok or not restart.is_file() or not digest.is_file():
         return False
     return digest.read_text().strip() == _sha256(restart)
@@ -258,7 +265,7 @@ def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor,
         directory = packing_dir(loaded, key)
         if packing_ready(directory):
             continue
-        deck = render_packing(packing_case(loaded, p.case))
+        deck = render_packing(packing_case(loaded, p.case), p.packing_level)
         assert deck.case_id == key, "packing key changed between planning and running"
         write_case_dir(deck, directory)  # a stale or corrupt one is replaced whole
         todo.append(directory)
@@ -270,13 +277,14 @@ def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor,
         executor = dataclasses.replace(executor, processes_per_case=1)
     with CaseProgress("packings", len(todo), console=Console(stderr=True), live=options.live_progress) as progress:
         def finished(directory: Path, record: RunRecord, _indices: dict | None) -> None:
-            if record.ok and (directory / RESTART_FILE).is_file():
-                (directory / PACKING_HASH).write_text(_sha256(directory / RESTART_FILE) + "\n")
+            restart = directory / _restart_name(directory)
+            if record.ok and restart.is_file():
+                (directory / PACKING_HASH).write_text(_sha256(restart) + "\n")
             else:
                 failures[directory.name] = (record.status if record.status != "ok" else "failed", record.reason)
             stress = record.packing.get("plate_stress")
             progress.finished(directory, record.status, record.reason, record.wall_time,
-                              f"plate stress {stress:.3g} Pa" if stress is not None else "")
+                              f"plate stress {stress:.3g} Pa" if stress is not None else "shared fill")
 
         executor.run(todo, finished, on_started=progress.started)
     return failures
@@ -284,12 +292,13 @@ def ensure_packings(loaded: LoadedCampaign, cases: list[PlannedCase], executor,
 
 def link_packing(source: Path, case_dir: Path) -> None:
     """Put the shared restart (hard link, else a copy) and its report in the case dir."""
-    target = case_dir / RESTART_FILE
+    name = _restart_name(source)
+    target = case_dir / name
     target.unlink(missing_ok=True)
     try:
-        os.link(source / RESTART_FILE, target)
+        os.link(source / name, target)
     except OSError:
-        shutil.copy2(source / RESTART_FILE, target)
+        shutil.copy2(source / name, target)
     record = read_run_record(source)
     report = {k: v for k, v in (record.packing if record else {}).items() if k in ("soil_height", "compression_ratio")}
     report["shared_packing"] = source.name

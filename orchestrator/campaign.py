@@ -110,10 +110,18 @@ class Executor(_Section):
 class Campaign(_Section):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] = "campaign"
     base_case: str
-    #: make each distinct packing (geometry, particles, seed, fill protocol) once, with the
-    #: base case's soil, and start every case that shares it from its restart (own
-    #: materials, a short relaxation, then the wave); false = every case packs its own
-    reuse_packings: bool = True
+    #: share packings: each distinct one (geometry, particles, seed, fill protocol) is made
+    #: once with the base case's soil. "fill": the settled fill is shared and every case
+    #: compresses it with its own soil; "compressed": the compressed packing is shared and
+    #: every case only re-assigns its soil and relaxes (faster, but see docs/campaign.md:
+    #: friction changes the compressed state); "none" (or false): every case packs its own.
+    #: true means "fill".
+    reuse_packings: Literal["fill", "compressed", "none"] = "fill"
+
+    @field_validator("reuse_packings", mode="before")
+    @classmethod
+    def _bool_levels(cls, v: Any) -> Any:
+        return {True: "fill", False: "none"}.get(v, v) if isinstance(v, bool) else v
     factors: list[FactorSpec]
     #: measured targets, e.g. {velocity = 507, dominant_frequency = 18000}
     responses: dict[str, float]
@@ -192,8 +200,9 @@ class PlannedCase:
     natural: dict[str, float]
     case: cfg.Case
     case_id: str
-    #: the shared packing this case starts from (None: it makes its own)
+    #: the shared packing this case starts from (None: it makes its own), and its level
     packing_key: str | None = None
+    packing_level: str = "fill"
 
 
 def _format_error(exc: ValidationError, source: str) -> str:
@@ -246,8 +255,10 @@ def packing_case(loaded: LoadedCampaign, case: cfg.Case) -> cfg.Case:
 
 def _planned(loaded: LoadedCampaign, stage: str, run: int, replicate: int, seed: int, coded: dict[str, float],
              natural: dict[str, float], case: cfg.Case) -> PlannedCase:
-    key = render_packing(packing_case(loaded, case)).case_id if loaded.campaign.reuse_packings else None
-    return PlannedCase(stage, run, replicate, seed, coded, natural, case, case_id(case, key), key)
+    level = loaded.campaign.reuse_packings
+    key = render_packing(packing_case(loaded, case), level).case_id if level != "none" else None
+    return PlannedCase(stage, run, replicate, seed, coded, natural, case, case_id(case, key), key,
+                       level if key else "fill")
 
 
 def design_cases(loaded: LoadedCampaign, stage: str, design: Design,

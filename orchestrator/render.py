@@ -27,10 +27,16 @@ from orchestrator.geometry import bench_meshes
 
 #: The deck files of one case, in the order they run.
 PACKING_DECK = "in.packing"
+COMPRESS_DECK = "in.compress"
 RELAX_DECK = "in.relax"
+#: what a shared packing holds: the settled fill (each case compresses it with its own
+#: soil) or the compressed packing (each case only re-assigns its soil and relaxes)
+SHARE_LEVELS = ("fill", "compressed")
 WAVE_DECKS = {"reference": "in.wave_reference", "excited": "in.wave_excited"}
 RECORD_FILES = {"reference": "recv_reference.txt", "excited": "recv_excited.txt"}
 RESTART_FILE = "packing.restart"
+#: the restart of a shared fill (before compression)
+FILLED_RESTART = "filled.restart"
 #: written by the relax deck of a case that reuses a shared packing; its wave runs start here
 RELAXED_RESTART = "relaxed.restart"
 MESH_DIR = "meshes"
@@ -267,36 +273,49 @@ def _meshes(case: Case) -> dict[str, str]:
             for name, text in bench_meshes(case.box.thickness, case.box.length, case.box.height).items()}
 
 
-def render_packing(case: Case) -> Deck:
-    """The packing alone (fill, settle, compress, hold, restart), to be shared by every case
-    with the same packing; its id (the cache key) hashes the deck and mesh texts, so any
-    change to what makes the packing, templates included, makes a new one."""
+def render_packing(case: Case, level: str = "fill") -> Deck:
+    """A packing to be shared by every case with the same geometry, particles, seed and
+    fill protocol: the settled fill (``level = "fill"``) or the compressed packing
+    (``"compressed"``). Its id (the cache key) hashes the deck and mesh texts, so any change
+    to what makes it, templates included, makes a new one."""
+    if level not in SHARE_LEVELS:
+        raise ConfigError(f"shared packing level {level!r}: choose one of {SHARE_LEVELS}")
     env = environment(case.templates)
-    files = {PACKING_DECK: _render(env, "packing.liggghts.j2", deck_context(case), case.templates), **_meshes(case)}
+    restart = FILLED_RESTART if level == "fill" else RESTART_FILE
+    ctx = {**deck_context(case), "restart_file": restart}
+    files = {PACKING_DECK: _render(env, "packing.liggghts.j2", ctx, case.templates, fill_only=level == "fill"),
+             **_meshes(case)}
     key = hashlib.sha256("".join(f"{k}\n{v}" for k, v in sorted(files.items())).encode()).hexdigest()[:16]
-    case_json = {"case_id": key, "kind": "packing", "name": f"packing-{case.name}", "asdem_version": __version__,
-                 "parameters": cfg.packing_parameters(case), "execution": case.execution.model_dump(mode="json"),
-                 "stages": [PACKING_DECK], "restart": RESTART_FILE}
+    case_json = {"case_id": key, "kind": "packing", "level": level, "name": f"packing-{case.name}",
+                 "asdem_version": __version__, "parameters": cfg.packing_parameters(case),
+                 "execution": case.execution.model_dump(mode="json"), "stages": [PACKING_DECK], "restart": restart}
     return Deck(case_id=key, files=files, case_json=case_json)
 
 
-def render_case(case: Case, packing_key: str | None = None) -> Deck:
+def render_case(case: Case, packing_key: str | None = None, level: str = "fill") -> Deck:
     """Render every deck and mesh of a case. Pure: returns texts, writes nothing.
 
     Without ``packing_key`` the case makes its own packing (``in.packing``). With it, the
-    case starts from that shared packing's restart (put in the case directory as
-    ``packing.restart`` before it runs): ``in.relax`` re-assigns the case's materials and
-    relaxes at the held plate, then both wave runs start from ``relaxed.restart``.
+    case starts from that shared packing's restart (put in the case directory before it
+    runs): from a shared fill (``level = "fill"``, ``filled.restart``), ``in.compress``
+    gives the particles this case's soil and compresses and holds with it; from a shared
+    compressed packing (``"compressed"``, ``packing.restart``), ``in.relax`` re-assigns the
+    soil and relaxes at the held plate. Then both wave runs.
     """
     env = environment(case.templates)
     ctx = deck_context(case)
     files: dict[str, str] = {}
     if packing_key is None:
         first, wave_restart = PACKING_DECK, RESTART_FILE
-        files[PACKING_DECK] = _render(env, "packing.liggghts.j2", ctx, case.templates)
-    else:
+        files[PACKING_DECK] = _render(env, "packing.liggghts.j2", ctx, case.templates, fill_only=False)
+    elif level == "fill":
+        first, wave_restart = COMPRESS_DECK, RESTART_FILE
+        files[COMPRESS_DECK] = _render(env, "compress.liggghts.j2", ctx, case.templates, fill_restart=FILLED_RESTART)
+    elif level == "compressed":
         first, wave_restart = RELAX_DECK, RELAXED_RESTART
         files[RELAX_DECK] = _render(env, "relax.liggghts.j2", ctx, case.templates, restart_file_out=RELAXED_RESTART)
+    else:
+        raise ConfigError(f"shared packing level {level!r}: choose one of {SHARE_LEVELS}")
     for run, deck in WAVE_DECKS.items():
         amp = case.excitation.amplitude if run == "excited" else 0.0
         files[deck] = _render(env, "wave.liggghts.j2", {**ctx, "restart_file": wave_restart}, case.templates,
@@ -323,6 +342,7 @@ def render_case(case: Case, packing_key: str | None = None) -> Deck:
         "stages": [first, *WAVE_DECKS.values()],
         "records": dict(RECORD_FILES),
         "shared_packing": packing_key,
+        "shared_packing_level": level if packing_key else None,
         "early_stop": {"margin": p.early_stop_margin} if p.early_stop else None,
     }
     return Deck(case_id=cid, files=files, case_json=case_json)

@@ -75,14 +75,15 @@ class FakeExecutor:
             meta = json.loads((Path(d) / "case.json").read_text())
             if meta.get("kind") == "packing":
                 # a shared packing: 'make' its restart
-                (Path(d) / "packing.restart").write_bytes(meta["case_id"].encode())
+                (Path(d) / meta["restart"]).write_bytes(meta["case_id"].encode())
                 self.packings.append(meta["case_id"])
                 record = RunRecord(meta["case_id"], "ok", "finished", 0.1, 0)
                 write_json_atomic(Path(d) / "run.json", record.to_json())
                 on_finished(d, record, None)
                 continue
             if meta.get("shared_packing"):
-                assert (Path(d) / "packing.restart").is_file(), "case started without its shared packing"
+                restart = "filled.restart" if meta["shared_packing_level"] == "fill" else "packing.restart"
+                assert (Path(d) / restart).is_file(), "case started without its shared packing"
             self.ran.append(meta["case_id"])
             if on_started:
                 on_started(d)
@@ -124,13 +125,21 @@ def test_a_corrupt_shared_packing_is_rebuilt(tmp_path, fake):
     loaded = load_campaign(write_campaign(tmp_path))
     pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
     assert len(fake.packings) == 1  # the 12 PB points share the packing of seed 1
-    restart = next((loaded.workdir / "packings").glob("*/packing.restart"))
+    restart = next((loaded.workdir / "packings").glob("*/filled.restart"))
     restart.write_bytes(b"cut short")
     assert not pipeline.packing_ready(restart.parent)
     changed = write_campaign(tmp_path, factors=dict(FACTORS, **{"soil.density": (1700, 3650)}))
     pipeline.calibrate(load_campaign(changed), pipeline.RunOptions(live_progress=False, until="screening"))
     # the changed density made new cases, but their packing (base soil) is the same key
     assert fake.packings.count(restart.parent.name) == 2 and pipeline.packing_ready(restart.parent)
+
+
+@pytest.mark.parametrize("level, deck", [("fill", "in.compress"), ("compressed", "in.relax")])
+def test_shared_packing_levels(tmp_path, fake, level, deck):
+    loaded = load_campaign(write_campaign(tmp_path, extra=f'reuse_packings = "{level}"'))
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    case_dirs = list((loaded.workdir / "cases").iterdir())
+    assert len(case_dirs) == 12 and all((d / deck).is_file() and not (d / "in.packing").exists() for d in case_dirs)
 
 
 def test_without_reuse_every_case_packs_its_own(tmp_path, fake):

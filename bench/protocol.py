@@ -8,18 +8,21 @@ Three configurations of the same design, run one after another in one sitting:
   cores (the demo's defaults).
 - ``fresh``: the levers but every case packs its own (isolates the effect of packing
   reuse on the indices: ``levers`` vs ``fresh``).
+- ``compressed`` (on request): the levers, sharing the compressed packing instead of the
+  settled fill.
 
 Reports the wall-time ratio study / levers (target >= 20x) and the largest relative
 difference of each index between the configurations (target <= 2 % study vs levers).
 The full protocol on the whole calibration takes hours here, so by default this runs the
 screening design (12 runs); --stage surface adds the Box-Behnken.
 
-Run: python bench/protocol.py [--stage screening|surface] [--skip-study]
+Run: python bench/protocol.py [--stage screening|surface] [--configs levers,fresh,study]
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -32,17 +35,18 @@ from orchestrator.campaign import load_campaign
 from orchestrator.store import Store
 
 CONFIGS = {
-    "study": {"reuse": False, "jobs": 1,
+    "study": {"reuse": "none", "jobs": 1,
               "set": ["protocol.wave_time_step=1e-8", "protocol.early_stop=false"]},
-    "levers": {"reuse": True, "jobs": None, "set": []},
-    "fresh": {"reuse": False, "jobs": None, "set": []},
+    "levers": {"reuse": "fill", "jobs": None, "set": []},
+    "compressed": {"reuse": "compressed", "jobs": None, "set": []},
+    "fresh": {"reuse": "none", "jobs": None, "set": []},
 }
 
 
-def campaign_file(work: Path, name: str, reuse: bool, jobs: int | None) -> Path:
+def campaign_file(work: Path, name: str, reuse: str, jobs: int | None) -> Path:
     text = (CASES / "demo-calibration.toml").read_text()
     text = text.replace('base_case = "demo.toml"', f'base_case = "{CASES / "demo.toml"}"')
-    text = text.replace("reuse_packings = true", f"reuse_packings = {str(reuse).lower()}")
+    text = re.sub(r"^reuse_packings = .*$", f'reuse_packings = "{reuse}"', text, flags=re.M)
     if jobs:
         text = text.replace('kind = "local"', f'kind = "local"\njobs = {jobs}')
     path = work / name / "campaign.toml"
@@ -76,16 +80,19 @@ def max_rel_diff(a: dict, b: dict) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stage", default="screening", choices=["screening", "surface"])
-    ap.add_argument("--skip-study", action="store_true", help="only levers vs fresh (the reuse measurement)")
+    ap.add_argument("--configs", default="levers,fresh,study",
+                    help=f"comma-separated, from {', '.join(CONFIGS)} (levers and fresh are needed)")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="asdem-protocol-"))
-    names = ["levers", "fresh"] + ([] if args.skip_study else ["study"])
+    names = args.configs.split(",")
     walls, rows = {}, {}
     for name in names:
         walls[name], rows[name] = run(work, name, args.stage)
     result = {"benchmark": "protocol", "design": args.stage, "wall_s": walls, "cases": len(rows["levers"]),
               "reuse_vs_fresh_rel_diff": max_rel_diff(rows["levers"], rows["fresh"]),
               "workdir": str(work)}
+    if "compressed" in walls:
+        result["compressed_vs_fresh_rel_diff"] = max_rel_diff(rows["compressed"], rows["fresh"])
     if "study" in walls:
         result["speedup_study_over_levers"] = walls["study"] / walls["levers"]
         result["levers_vs_study_rel_diff"] = max_rel_diff(rows["levers"], rows["study"])

@@ -27,10 +27,12 @@ from orchestrator.errors import ConfigError
 TIME_STEP_REFUSE_FRACTION = 0.35
 #: Above this fraction asdem warns (LIGGGHTS's own check/timestep/gran uses 0.2).
 TIME_STEP_WARN_FRACTION = 0.2
-#: Fractions of the Rayleigh time used when a time step is "auto": the fill is robust at
-#: 0.15; the wave keeps its amplitude within ~1 % at a few per cent (LIGGGHTS.md).
+#: Fractions of the Rayleigh time used when a time step is "auto". The fill is robust at
+#: 0.15. The wave: bench/timestep.py on the demo bench, against 1e-8 s, gave the velocity
+#: within 0.03 % and the dominant frequency within 0.2 % up to 0.107 of the Rayleigh time
+#: (1 % at 0.21), first-peak amplitude -13 % (an amplitude is not an index).
 AUTO_FILL_FRACTION = 0.15
-AUTO_WAVE_FRACTION = 0.03
+AUTO_WAVE_FRACTION = 0.1
 #: Random close packing of monodisperse spheres: no fill can be denser.
 MAX_PACKING_FRACTION = 0.64
 #: Young's modulus above which LIGGGHTS (SI units) needs ``hard_particles yes``.

@@ -117,6 +117,13 @@ class Campaign(_Section):
     #: friction changes the compressed state); "none" (or false): every case packs its own.
     #: true means "fill".
     reuse_packings: Literal["fill", "compressed", "none"] = "fill"
+    #: soil fields a shared packing is made with, taken from each case (so cases that
+    #: differ in them get their own packing); the other soil fields come from the base
+    #: case and are re-assigned per case. Friction, rolling friction and restitution
+    #: decide how the soil settles: measured, sharing across them moves the indices
+    #: (docs/campaign.md).
+    packing_soil: list[Literal["shear_modulus", "poisson_ratio", "density", "restitution", "friction",
+                               "rolling_friction"]] = ["friction", "rolling_friction", "restitution"]
 
     @field_validator("reuse_packings", mode="before")
     @classmethod
@@ -249,8 +256,11 @@ def case_at(base: dict[str, Any], values: dict[str, float], what: str) -> cfg.Ca
 
 def packing_case(loaded: LoadedCampaign, case: cfg.Case) -> cfg.Case:
     """The case whose packing deck makes ``case``'s shared packing: the same geometry,
-    particles, seed and fill protocol, with the base case's (reference) soil."""
-    return case.model_copy(update={"soil": loaded.base_case.soil})
+    particles, seed and fill protocol, with the base case's (reference) soil but for the
+    ``packing_soil`` fields, which are the case's own."""
+    own = {name: getattr(case.soil, name) for name in loaded.campaign.packing_soil}
+    soil = loaded.base_case.soil.model_copy(update=own)
+    return case.model_copy(update={"soil": soil})
 
 
 def _planned(loaded: LoadedCampaign, stage: str, run: int, replicate: int, seed: int, coded: dict[str, float],

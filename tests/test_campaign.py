@@ -111,8 +111,15 @@ def test_pipeline_finds_the_factors_that_matter_and_hits_the_targets(tmp_path, f
     assert out["screening"]["fixed"] == {"soil.density": 2650.0, "soil.friction": 0.5, "soil.rolling_friction": 0.25}
     # 12 screening + 17 surface (3 factors, 5 centre points: each its own seed) + 3 verify
     assert len(fake.ran) == 12 + 17 + 3
-    # shared packings: one per packing seed (seed 1; PB repeats and centre points +1000 k)
-    assert len(fake.packings) == len(set(fake.packings)) == 5
+    # shared packings: each made once, one per distinct (seed, friction, rolling friction,
+    # restitution): the soil fields the packing is made with (campaign.packing_soil)
+    with Store(loaded.store_path) as store:
+        params = [json.loads(store.conn.execute("SELECT parameters FROM cases WHERE case_id = ?",
+                                                (p["case_id"],)).fetchone()[0])
+                  for stage in ("screening", "surface", "verify") for p in store.design_points(stage)]
+    distinct = {(p["particles"]["seed"], p["soil"]["friction"], p["soil"]["rolling_friction"], p["soil"]["restitution"])
+                for p in params}
+    assert len(fake.packings) == len(set(fake.packings)) == len(distinct)
     both = {r["response"]: r for r in out["verify"]["table"] if r["optimum"] == "all"}
     assert both["velocity"]["error_pct"] < 1.0
     assert both["dominant_frequency"]["error_pct"] < 1.0
@@ -124,7 +131,8 @@ def test_pipeline_finds_the_factors_that_matter_and_hits_the_targets(tmp_path, f
 def test_a_corrupt_shared_packing_is_rebuilt(tmp_path, fake):
     loaded = load_campaign(write_campaign(tmp_path))
     pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
-    assert len(fake.packings) == 1  # the 12 PB points share the packing of seed 1
+    # 12 PB points over 2 x 2 x 2 levels of the packing's soil fields: 8 packings
+    assert len(fake.packings) == len(set(fake.packings)) == 8
     restart = next((loaded.workdir / "packings").glob("*/filled.restart"))
     restart.write_bytes(b"cut short")
     assert not pipeline.packing_ready(restart.parent)
@@ -140,6 +148,12 @@ def test_shared_packing_levels(tmp_path, fake, level, deck):
     pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
     case_dirs = list((loaded.workdir / "cases").iterdir())
     assert len(case_dirs) == 12 and all((d / deck).is_file() and not (d / "in.packing").exists() for d in case_dirs)
+
+
+def test_packing_soil_decides_which_cases_share_a_packing(tmp_path, fake):
+    loaded = load_campaign(write_campaign(tmp_path, extra="packing_soil = []"))
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    assert len(fake.packings) == 1  # every soil field re-assigned: one packing for all 12
 
 
 def test_without_reuse_every_case_packs_its_own(tmp_path, fake):

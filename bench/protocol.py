@@ -59,19 +59,23 @@ def run(work: Path, name: str, stage: str) -> tuple[float, dict]:
     conf = CONFIGS[name]
     loaded = load_campaign(campaign_file(work, name, conf["reuse"], conf["jobs"]), conf["set"])
     start = time.perf_counter()
-    pipeline.calibrate(loaded, pipeline.RunOptions(until=stage, live_progress=False), console=Console(stderr=True))
+    # flagged or failed runs are counted, not fatal: the comparison is over the pairs both have
+    pipeline.calibrate(loaded, pipeline.RunOptions(until=stage, live_progress=False, drop_failed=True),
+                       console=Console(stderr=True))
     wall = time.perf_counter() - start
     with Store(loaded.store_path) as store:
         table = store.results_table()
     rows = {(r.stage, r.run, r.replicate): {"velocity": r.velocity, "dominant_frequency": r.dominant_frequency,
-                                             "plate_stress": r.plate_stress} for r in table.itertuples()}
+                                             "plate_stress": r.plate_stress, "status": r.status}
+            for r in table.itertuples()}
     return wall, rows
 
 
 def max_rel_diff(a: dict, b: dict) -> dict:
     out = {}
     for key in ("velocity", "dominant_frequency", "plate_stress"):
-        diffs = [abs(a[k][key] - b[k][key]) / abs(b[k][key]) for k in a if k in b and a[k][key] and b[k][key]]
+        diffs = [abs(a[k][key] - b[k][key]) / abs(b[k][key]) for k in a
+                 if k in b and a[k]["status"] == b[k]["status"] == "ok" and a[k][key] and b[k][key]]
         out[key] = {"max": max(diffs) if diffs else None, "mean": sum(diffs) / len(diffs) if diffs else None,
                     "pairs": len(diffs)}
     return out
@@ -88,7 +92,9 @@ def main() -> None:
     walls, rows = {}, {}
     for name in names:
         walls[name], rows[name] = run(work, name, args.stage)
+    not_ok = {n: sorted(f"run {k[1]}: {v['status']}" for k, v in r.items() if v["status"] != "ok") for n, r in rows.items()}
     result = {"benchmark": "protocol", "design": args.stage, "wall_s": walls, "cases": len(rows["levers"]),
+              "not_ok": not_ok,
               "reuse_vs_fresh_rel_diff": max_rel_diff(rows["levers"], rows["fresh"]),
               "workdir": str(work)}
     if "compressed" in walls:

@@ -115,8 +115,10 @@ class Campaign(_Section):
     #: compresses it with its own soil; "compressed": the compressed packing is shared and
     #: every case only re-assigns its soil and relaxes (faster, but see docs/campaign.md:
     #: friction changes the compressed state); "none" (or false): every case packs its own.
-    #: true means "fill".
-    reuse_packings: Literal["fill", "compressed", "none"] = "fill"
+    #: true means "fill". Default "none": measured on the demo screening (bench/protocol.py),
+    #: sharing moved the indices by 6-9 % on average against fresh packings, more than the
+    #: 5 % a verification is judged by, so it is a lever to opt into, not a default.
+    reuse_packings: Literal["fill", "compressed", "none"] = "none"
     #: soil fields a shared packing is made with, taken from each case (so cases that
     #: differ in them get their own packing); the other soil fields come from the base
     #: case and are re-assigned per case. Friction, rolling friction and restitution

@@ -36,6 +36,8 @@ FACTORS = {
 
 
 def write_campaign(tmp_path: Path, extra: str = "", factors: dict | None = None) -> Path:
+    if "reuse_packings" not in extra:
+        extra = 'reuse_packings = "fill"\n' + extra
     lines = [f'name = "fake"', f'base_case = "{SMOKE}"',
              "responses = { velocity = 470.0, dominant_frequency = 10500.0 }", extra]
     for name, (lo, hi) in (factors or FACTORS).items():
@@ -331,4 +333,11 @@ def test_shipped_campaigns_validate_with_every_design_case(name):
 
     loaded = load_campaign(REPO / "cases" / name)
     cases = design_cases(loaded, "screening", plackett_burman([f.factor for f in loaded.campaign.factors]))
-    assert len(cases) == 12 and all(c.packing_key for c in cases)
+    assert len(cases) == 12 and len({c.case_id for c in cases}) == 12
+
+
+def test_packings_are_not_shared_unless_asked(tmp_path):
+    path = write_campaign(tmp_path)
+    path.write_text(path.read_text().replace('reuse_packings = "fill"\n', ""))
+    loaded = load_campaign(path)
+    assert loaded.campaign.reuse_packings == "none"

@@ -97,8 +97,8 @@ def test_failures_are_recorded_with_their_reasons_while_the_others_finish(tmp_pa
     base = tmp_path / "base.toml"
     base.write_text(MICRO.read_text().replace('name = "micro"', f'name = "micro"\ntemplates = "{templates}"'))
     factors = {"soil.density": (2000, 3000), "protocol.fill_duration": (0.05, 0.6)}
-    # every case packs its own soil here, so each failure is its own
-    path = campaign(tmp_path / "c", factors, "reuse_packings = false\n[executor]\njobs = 2\ntimeout = 20", base=base)
+    # every case packs its own soil (the default), so each failure is its own
+    path = campaign(tmp_path / "c", factors, "[executor]\njobs = 2\ntimeout = 20", base=base)
     run = calibrate(path, timeout=600)
     # the design is incomplete: the analysis refuses it and says which runs are missing
     assert run.returncode == 2
@@ -115,7 +115,7 @@ def test_failures_are_recorded_with_their_reasons_while_the_others_finish(tmp_pa
 
 
 def test_missing_binary_is_recorded_as_such(tmp_path):
-    path = campaign(tmp_path / "m", FACTORS, EXECUTOR)
+    path = campaign(tmp_path / "m", FACTORS, 'reuse_packings = "fill"\n' + EXECUTOR)
     run = calibrate(path, env={"ASDEM_LIGGGHTS": str(tmp_path / "no-such-liggghts")}, timeout=120)
     assert run.returncode == 2
     with Store(path.with_suffix(".sqlite")) as store:
@@ -128,7 +128,7 @@ def test_missing_binary_is_recorded_as_such(tmp_path):
 
 def test_a_failing_shared_packing_fails_its_cases_with_its_reason(tmp_path):
     path = campaign(tmp_path / "p", {"soil.density": (2000, 3000), "protocol.fill_duration": (0.05, 0.6)},
-                    "[executor]\njobs = 2\ntimeout = 15")
+                    'reuse_packings = "fill"\n[executor]\njobs = 2\ntimeout = 15')
     run = calibrate(path, timeout=600)
     assert run.returncode == 2
     rows = table(path)

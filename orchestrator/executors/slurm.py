@@ -343,6 +343,17 @@ def _parse_exit(text: str) -> tuple[int | None, int | None]:
 TaskKey = tuple[str, "int | None"]
 
 
+def _task_rows(text: str):
+    """(job id, array indices, columns) of each ``|``-separated line naming a job or task."""
+    for line in text.splitlines():
+        cols = line.strip().split("|")
+        if len(cols) < 2:
+            continue
+        ids = _split_task_id(cols[0])
+        if ids is not None:
+            yield ids[0], ids[1], cols
+
+
 def parse_sacct(text: str) -> dict[TaskKey, SlurmTaskState]:
     """Parse ``sacct -n -P -X -j IDS --format=JobID,State,ExitCode,Elapsed`` output.
 
@@ -352,17 +363,7 @@ def parse_sacct(text: str) -> dict[TaskKey, SlurmTaskState]:
     the ``sacct -c`` (jobcomp) form too, which prints the same columns.
     """
     out: dict[TaskKey, SlurmTaskState] = {}
-    for line in text.splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        cols = line.split("|")
-        if len(cols) < 2:
-            continue
-        ids = _split_task_id(cols[0])
-        if ids is None:
-            continue
-        job, indices = ids
+    for job, indices, cols in _task_rows(text):
         raw = cols[1].strip()
         code, sig = _parse_exit(cols[2]) if len(cols) > 2 else (None, None)
         elapsed = parse_elapsed(cols[3]) if len(cols) > 3 else None
@@ -377,17 +378,7 @@ def parse_squeue(text: str) -> dict[TaskKey, SlurmTaskState]:
     Without ``-r`` pending tasks come as a range (``123_[3,5%2]``), expanded here.
     """
     out: dict[TaskKey, SlurmTaskState] = {}
-    for line in text.splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        cols = line.split("|")
-        if len(cols) < 2:
-            continue
-        ids = _split_task_id(cols[0])
-        if ids is None:
-            continue
-        job, indices = ids
+    for job, indices, cols in _task_rows(text):
         raw = cols[1].strip()
         elapsed = parse_elapsed(cols[2]) if len(cols) > 2 else None
         for idx in indices:

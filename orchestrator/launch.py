@@ -16,6 +16,7 @@ Also a module command, used by the Slurm array script:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -367,8 +368,31 @@ def early_stop_rule(meta: dict[str, Any], margin: float) -> Callable[[str, str],
     return rule
 
 
+class CoreSlots:
+    """Cores shared by the cases of a pool: a stage holds as many as it runs processes, so
+    the cores stay busy (two packings at once) without oversubscription (a wave pair waits
+    for two). Acquired all at once, so two cases never deadlock holding one each."""
+
+    def __init__(self, cores: int) -> None:
+        self.cores, self.free = cores, cores
+        self._cond = threading.Condition()
+
+    @contextlib.contextmanager
+    def hold(self, n: int):
+        n = min(n, self.cores)
+        with self._cond:
+            self._cond.wait_for(lambda: self.free >= n)
+            self.free -= n
+        try:
+            yield
+        finally:
+            with self._cond:
+                self.free += n
+                self._cond.notify_all()
+
+
 def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None,
-             mpi_launcher: str = "mpirun") -> RunRecord:
+             mpi_launcher: str = "mpirun", slots: CoreSlots | None = None) -> RunRecord:
     """Run every stage of a rendered case; write and return its RunRecord.
 
     Stops at the first failing stage. ``timeout`` (s) bounds the whole case; by default
@@ -395,14 +419,18 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
         plan = [*plan[:-2], plan[-2:]]
     stop_at = None
     for step in plan:
-        remaining = timeout - (time.monotonic() - start)
-        if isinstance(step, list):
-            records = [meta["records"]["reference"], meta["records"]["excited"]]
-            results, texts, stop_at = run_wave_pair(case_dir, step, records, remaining, np, mpi_launcher,
-                                                    early_stop_rule(meta, float(early["margin"])))
-        else:
-            result, text = run_stage(case_dir, step, remaining, np, mpi_launcher)
-            results, texts = [result], [text]
+        # a pool lends its cores stage by stage: the wave pair takes two shares, others one
+        asked = time.monotonic()
+        with (slots.hold(2 * np if isinstance(step, list) else np) if slots else contextlib.nullcontext()):
+            start += time.monotonic() - asked  # waiting for cores is not the case's time
+            remaining = timeout - (time.monotonic() - start)
+            if isinstance(step, list):
+                records = [meta["records"]["reference"], meta["records"]["excited"]]
+                results, texts, stop_at = run_wave_pair(case_dir, step, records, remaining, np, mpi_launcher,
+                                                        early_stop_rule(meta, float(early["margin"])))
+            else:
+                result, text = run_stage(case_dir, step, remaining, np, mpi_launcher)
+                results, texts = [result], [text]
         stages += results
         logs += texts
         for result in results:

@@ -169,3 +169,35 @@ def test_run_environment_as_root(monkeypatch):
 
 def test_log_tail():
     assert launch.log_tail("a\nb\nc\n", lines=2) == "b\nc"
+
+
+def test_core_slots_share_cores_without_oversubscription():
+    import threading
+    import time
+
+    slots = launch.CoreSlots(2)
+    log, lock = [], threading.Lock()
+
+    def stage(name, n, hold_s):
+        with slots.hold(n):
+            with lock:
+                log.append((name, "start", 2 - slots.free))
+            time.sleep(hold_s)
+            with lock:
+                log.append((name, "end", None))
+
+    a = threading.Thread(target=stage, args=("a", 1, 0.3))
+    b = threading.Thread(target=stage, args=("b", 1, 0.3))
+    a.start(); b.start()  # noqa: E702
+    time.sleep(0.05)
+    pair = threading.Thread(target=stage, args=("pair", 2, 0.05))
+    pair.start()
+    for t in (a, b, pair):
+        t.join()
+    names = [(n, e) for n, e, _ in log]
+    # the two single stages ran together; the pair started only after both ended
+    assert names.index(("pair", "start")) > max(names.index(("a", "end")), names.index(("b", "end")))
+    assert max(u for _, e, u in log if e == "start") <= 2
+    # asking for more cores than exist takes them all rather than waiting for ever
+    with slots.hold(5):
+        assert slots.free == 0

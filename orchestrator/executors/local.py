@@ -36,9 +36,9 @@ class LocalExecutor:
     retries: int = 0
     name: str = "local"
 
-    def _run_one(self, case_dir: Path) -> tuple[RunRecord, dict | None]:
+    def _run_one(self, case_dir: Path, slots: launch.CoreSlots | None) -> tuple[RunRecord, dict | None]:
         for attempt in range(self.retries + 1):
-            record = launch.run_case(case_dir, timeout=self.timeout, np=self.ranks_per_case)
+            record = launch.run_case(case_dir, timeout=self.timeout, np=self.ranks_per_case, slots=slots)
             record, indices = evaluate(case_dir, record)
             if record.status not in RETRYABLE:
                 break
@@ -47,7 +47,13 @@ class LocalExecutor:
     def run(self, case_dirs: Sequence[Path], on_finished: OnCaseFinished,
             on_started: Callable[[Path], None] | None = None) -> None:
         """Run every case; call ``on_finished`` in this thread as each ends."""
-        jobs = self.jobs or default_jobs(self.ranks_per_case, self.processes_per_case)
+        if self.jobs is None and self.processes_per_case > 1:
+            # cases whose stages differ in width (one packing process, then a wave pair):
+            # one case per core, each stage taking the cores it uses from a shared count
+            cores = os.cpu_count() or 1
+            jobs, slots = max(1, cores // self.ranks_per_case), launch.CoreSlots(cores)
+        else:
+            jobs, slots = self.jobs or default_jobs(self.ranks_per_case, self.processes_per_case), None
         pending = list(case_dirs)
         with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="asdem-case") as pool:
             running: dict[Future, Path] = {}
@@ -57,7 +63,7 @@ class LocalExecutor:
                         case_dir = pending.pop(0)
                         if on_started:
                             on_started(case_dir)
-                        running[pool.submit(self._run_one, case_dir)] = case_dir
+                        running[pool.submit(self._run_one, case_dir, slots)] = case_dir
                     done, _ = wait(running, return_when=FIRST_COMPLETED)
                     for fut in done:
                         case_dir = running.pop(fut)

@@ -373,6 +373,13 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
     responses = list(c.responses)
     names = [f.name for f in c.factors]
     out: dict[str, Any] = {}
+
+    def stop_after(name: str) -> bool:
+        """Tell the caller a stage ended; True if the run stops after it (--until)."""
+        if on_stage:
+            on_stage(name)
+        return options.until == name
+
     # a dry run changes nothing: it reads the store if there is one, else plans in memory
     store_path = ":memory:" if options.dry_run and not loaded.store_path.exists() else loaded.store_path
     with Store(store_path) as store:
@@ -403,9 +410,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         kept, fixed = result["kept"], result["fixed"]
         console.print(f"screening: going on with {', '.join(kept)}; fixed at mid levels: "
                       + (", ".join(f"{n} = {v:g}" for n, v in fixed.items()) or "none"), highlight=False)
-        if on_stage:
-            on_stage("screening")
-        if options.until == "screening":
+        if stop_after("screening"):
             return out
 
         # 2. optional climbing test ------------------------------------------------------
@@ -445,9 +450,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         if result is None:
             return {"dry_run": True}
         out["surface"] = result
-        if on_stage:
-            on_stage("surface")
-        if options.until == "surface":
+        if stop_after("surface"):
             return out
 
         # 4. desirability optimisation -------------------------------------------------
@@ -473,9 +476,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             result = {"optima": optima, "bounds_coded": {f.name: list(b) for f, b in zip(surface_factors, bounds)}}
             store.save_stage("optimize", key, "done", result)
         out["optimize"] = result
-        if on_stage:
-            on_stage("optimize")
-        if options.until == "optimize":
+        if stop_after("optimize"):
             return out
 
         # 5. verification runs ---------------------------------------------------------
@@ -499,9 +500,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         if result is None:
             return {"dry_run": True}
         out["verify"] = result
-        if on_stage:
-            on_stage("verify")
-        if options.until == "verify":
+        if stop_after("verify"):
             return out
     return out
 

@@ -214,19 +214,6 @@ class PlannedCase:
     packing_level: str = "fill"
 
 
-def _format_error(exc: ValidationError, source: str) -> str:
-    lines = [f"{source}: invalid campaign"]
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"])
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        value = err.get("input")
-        shown = "" if isinstance(value, (dict, list)) else f" = {value!r}"
-        lines.append(f"  {loc or '(campaign)'}{shown}: {msg}")
-    return "\n".join(lines)
-
-
 def load_campaign(path: Path, overrides: list[str] | None = None) -> LoadedCampaign:
     """Read and validate a campaign and its base case; every design case is validated
     later by ``design_cases`` before anything runs."""
@@ -235,7 +222,7 @@ def load_campaign(path: Path, overrides: list[str] | None = None) -> LoadedCampa
     try:
         campaign = Campaign.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_error(exc, str(path))) from None
+        raise ConfigError(cfg.format_validation_error(exc, str(path), "campaign")) from None
     base_path = (path.parent / campaign.base_case).resolve()
     base = cfg.read_toml(base_path)
     if base.get("templates"):

@@ -398,19 +398,20 @@ def mean_particle_volume(parts: Particles) -> float:
 # --- loading, overrides, errors ---------------------------------------------------------
 
 
-def _format_validation_error(exc: ValidationError, source: str) -> str:
-    lines = [f"{source}: invalid case"]
+def format_validation_error(exc: ValidationError, source: str, what: str = "case") -> str:
+    """One line per problem: the dotted field, the value, what is allowed."""
+    lines = [f"{source}: invalid {what}"]
     for err in exc.errors():
         loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-after"))
         value = err.get("input")
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
-            msg = "unknown key (not part of the case schema; check the spelling)"
+            msg = f"unknown key (not part of the {what} schema; check the spelling)"
         ctx = err.get("ctx") or {}
         symbols = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
         bounds = " and ".join(f"{symbols[k]} {v}" for k, v in ctx.items() if k in symbols)
         shown = "" if isinstance(value, dict) else f" = {value!r}"
-        lines.append(f"  {loc or '(case)'}{shown}: {msg}" + (f" (allowed: {bounds})" if bounds and bounds not in msg else ""))
+        lines.append(f"  {loc or f'({what})'}{shown}: {msg}" + (f" (allowed: {bounds})" if bounds and bounds not in msg else ""))
     return "\n".join(lines)
 
 
@@ -456,7 +457,7 @@ def case_from_dict(data: dict[str, Any], source: str = "case") -> Case:
     try:
         return Case.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_validation_error(exc, source)) from None
+        raise ConfigError(format_validation_error(exc, source)) from None
 
 
 def read_toml(path: Path) -> dict[str, Any]:

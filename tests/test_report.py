@@ -234,3 +234,16 @@ def test_report_renders_in_headless_chromium(report, tmp_path):
     _png_ok(shot)
     shutil.copy(shot, report["html"].parent / "screenshot.png")  # for a human look (pytest -s shows the path)
     print(f"screenshot: {report['html'].parent / 'screenshot.png'}")
+
+
+def test_every_dimensional_case_field_has_a_unit_in_the_bench_table():
+    """A field named like a time, length or rate must not show "-" as its unit."""
+    from orchestrator import config as cfg
+    from orchestrator.report import PARAM_UNITS
+
+    dimensional = re.compile(r"(_duration|_time_step|_interval|_length|_speed|_modulus|^height|^length|"
+                             r"^thickness|^radius|^density|^frequency|^amplitude|^timeout|^baseline)$")
+    sections = [cfg.Box, cfg.Particles, cfg.Soil, cfg.Protocol, cfg.Excitation, cfg.Receiver, cfg.Output]
+    missing = [f"{model.__name__}.{name}" for model in sections for name in model.model_fields
+               if dimensional.search(name) and name not in PARAM_UNITS]
+    assert missing == []

@@ -50,12 +50,14 @@ class RunOptions:
 
 @dataclass(frozen=True)
 class CasePlan:
-    """What a batch would do: ids to run, to skip (done), to retry, failed and kept as is."""
+    """What a batch would do: ids to run, to skip (done), to retry, failed and kept as is,
+    and finished runs to re-evaluate (read again with changed index settings)."""
 
     run: list[PlannedCase] = field(default_factory=list)
     skip: list[PlannedCase] = field(default_factory=list)
     retry: list[PlannedCase] = field(default_factory=list)
     failed: list[PlannedCase] = field(default_factory=list)
+    reevaluate: list[PlannedCase] = field(default_factory=list)
 
 
 # --- pure planning -----------------------------------------------------------------------
@@ -72,6 +74,10 @@ def plan_cases(planned: list[PlannedCase], results: dict[str, Any], retry_failed
         row = results.get(p.case_id)
         if row is None:
             plan.run.append(p)
+        elif row.indices is not None and row.indices.get("settings") != p.index_settings:
+            # LIGGGHTS finished and its records were read with other index settings: read
+            # them again (seconds) rather than rerun the simulation (minutes to hours)
+            plan.reevaluate.append(p)
         elif row.ok:
             plan.skip.append(p)
         elif retry_failed or row.status == "cancelled":
@@ -141,11 +147,35 @@ def _harvest(case_dir: Path, case_id: str) -> RunRecord | None:
     return record if record is not None and record.case_id == case_id and record.ok else None
 
 
-def _rendered_id(case_dir: Path) -> str | None:
+def _sync_index_settings(case_dir: Path, p: PlannedCase) -> bool:
+    """Give a rendered case directory of this case the index settings of the campaign as
+    it is now (they are not in the case id, so a directory rendered earlier may hold
+    others). False when the directory does not hold this case."""
     try:
-        return json.loads((case_dir / "case.json").read_text()).get("case_id")
+        meta = json.loads((case_dir / "case.json").read_text())
     except (FileNotFoundError, json.JSONDecodeError):
-        return None
+        return False
+    if meta.get("case_id") != p.case_id:
+        return False
+    wanted = p.case.indices.model_dump(mode="json", exclude_none=True)
+    if meta.get("indices") != wanted:
+        write_json_atomic(case_dir / "case.json", {**meta, "indices": wanted})
+    return True
+
+
+def _reevaluate(store: Store, case_dir: Path, p: PlannedCase) -> bool:
+    """Recompute a finished run's indices with the case's index settings and store them;
+    no attempt is counted. False when the run's records are gone (then it runs again)."""
+    if not _sync_index_settings(case_dir, p):
+        return False
+    record = read_run_record(case_dir)
+    if record is None or record.case_id != p.case_id or not record.ok:
+        return False
+    record, indices = evaluate(case_dir, record)
+    if indices is None:
+        return False
+    store.record_result(record, indices, attempt=False)
+    return True
 
 
 def make_executor(loaded: LoadedCampaign, options: RunOptions, store: Store):
@@ -179,11 +209,11 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
     _print_plan(stage, planned, plan, console, detail=False)
     todo: list[Path] = []
     executor_name = options.executor or loaded.campaign.executor.kind
-    pending = []
+    pending = [p for p in plan.reevaluate if not _reevaluate(store, case_dir_for(loaded, p.case_id), p)]
     for p in plan.run + plan.retry:
         directory = case_dir_for(loaded, p.case_id)
         harvested = _harvest(directory, p.case_id) if p in plan.run else None
-        if harvested is not None:
+        if harvested is not None and _sync_index_settings(directory, p):
             record, indices = evaluate(directory, harvested)
             store.record_result(record, indices, executor="harvested")
             continue
@@ -199,9 +229,9 @@ def run_stage_cases(loaded: LoadedCampaign, store: Store, stage: str, planned: l
             store.record_result(RunRecord(p.case_id, status, f"shared packing {p.packing_key} {status}: {why}", 0.0),
                                 None, executor=executor_name)
             continue
-        if _rendered_id(directory) != p.case_id:
+        if not _sync_index_settings(directory, p):
             # same id = same decks: a directory that is already there (perhaps being run by
-            # a queued Slurm task) is left as it is
+            # a queued Slurm task) is left as it is, but for its index settings
             write_case_dir(render_case(p.case, p.packing_key, p.packing_level), directory)
         if p.packing_key:
             link_packing(packing_dir(loaded, p.packing_key), directory)
@@ -308,13 +338,16 @@ def link_packing(source: Path, case_dir: Path) -> None:
 def _print_plan(stage: str, planned: list[PlannedCase], plan: CasePlan, console: Console, detail: bool) -> None:
     console.print(f"[bold]{stage}[/]: {len(planned)} runs, {len(plan.skip)} done, {len(plan.run)} to run, "
                   f"{len(plan.retry)} to retry, {len(plan.failed)} failed"
-                  + (" (kept; --retry-failed reruns them)" if plan.failed else ""), highlight=False)
+                  + (" (kept; --retry-failed reruns them)" if plan.failed else "")
+                  + (f", {len(plan.reevaluate)} to re-evaluate (index settings changed; no rerun)"
+                     if plan.reevaluate else ""), highlight=False)
     if not detail:
         return
     packings = {p.packing_key for p in plan.run + plan.retry if p.packing_key}
     if packings:
         console.print(f"  shared packings used: {len(packings)}", highlight=False)
-    for what, items in (("run", plan.run), ("retry", plan.retry), ("skip", plan.skip), ("failed", plan.failed)):
+    for what, items in (("run", plan.run), ("retry", plan.retry), ("skip", plan.skip), ("failed", plan.failed),
+                        ("reeval", plan.reevaluate)):
         for p in items:
             values = ", ".join(f"{k}={v:g}" for k, v in p.natural.items())
             console.print(f"  {what:6s} {p.case_id}  run {p.run} rep {p.replicate} seed {p.seed}  {values}",
@@ -394,7 +427,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         else:
             screen_design = doe.full_factorial(factors, seed=c.screening.seed, randomize=c.screening.randomize)
         planned = design_cases(loaded, "screening", screen_design)
-        key = inputs_hash("screening", [p.case_id for p in planned], c.alpha, c.screening)
+        key = inputs_hash("screening", [p.result_key for p in planned], c.alpha, c.screening)
 
         def analyse_screening(table: pd.DataFrame) -> dict[str, Any]:
             screens = {r: analysis.screening_anova(table, factors, r, alpha=c.alpha) for r in responses}
@@ -429,7 +462,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         else:
             surf_design = doe.central_composite(surface_factors, center=s.center, seed=s.seed, randomize=s.randomize)
         planned = design_cases(loaded, "surface", surf_design, fixed=fixed)
-        key = inputs_hash("surface", [p.case_id for p in planned], s, c.alpha)
+        key = inputs_hash("surface", [p.result_key for p in planned], s, c.alpha)
 
         def analyse_surface(table: pd.DataFrame) -> dict[str, Any]:
             fits = {}
@@ -484,7 +517,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         labels = list(optima)
         points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
         planned = point_cases(loaded, "verify", points)
-        key = inputs_hash("verify", [p.case_id for p in planned], c.responses)
+        key = inputs_hash("verify", [p.result_key for p in planned], c.responses)
 
         def analyse_verification(table: pd.DataFrame) -> dict[str, Any]:
             simulated = {}
@@ -579,7 +612,7 @@ def _steepest_ascent(loaded, store, options, console, kept, fixed, screening) ->
         coded = unit * c.steepest_ascent.step * k
         points.append({**fixed, **{s.name: s.mid + x * 0.5 * (s.high - s.low) for s, x in zip(specs, coded)}})
     planned = point_cases(loaded, "steepest_ascent", points)
-    key = inputs_hash("steepest_ascent", [p.case_id for p in planned])
+    key = inputs_hash("steepest_ascent", [p.result_key for p in planned])
 
     def analyse_climb(table: pd.DataFrame) -> dict[str, Any]:
         best, best_err = None, math.inf

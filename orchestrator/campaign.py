@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -212,6 +212,23 @@ class PlannedCase:
     #: the shared packing this case starts from (None: it makes its own), and its level
     packing_key: str | None = None
     packing_level: str = "fill"
+
+    @property
+    def index_settings(self) -> dict[str, Any]:
+        """The complete index settings (every default filled in) its result must be computed with."""
+        return index_settings(self.case)
+
+    @property
+    def result_key(self) -> str:
+        """What a stage's result depends on for this run: the case (its LIGGGHTS run) and
+        the index settings that read it."""
+        return f"{self.case_id}/{inputs_hash(self.index_settings)}"
+
+
+def index_settings(case: cfg.Case) -> dict[str, Any]:
+    from orchestrator.indices import IndexSettings
+
+    return asdict(IndexSettings.from_mapping(case.indices.model_dump(mode="json", exclude_none=True)))
 
 
 def load_campaign(path: Path, overrides: list[str] | None = None) -> LoadedCampaign:

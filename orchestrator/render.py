@@ -251,8 +251,11 @@ class Deck:
 
 def case_id(case: Case, packing_key: str | None = None) -> str:
     """Hash of the canonical parameters (sorted JSON): same physics, same id. A case that
-    starts from a shared packing is a different case from one that makes its own."""
+    starts from a shared packing is a different case from one that makes its own. The
+    ``[indices]`` settings are left out: they only read the records, so a campaign whose
+    picker changes re-evaluates its finished runs instead of rerunning LIGGGHTS."""
     params = cfg.canonical_parameters(case)
+    params.pop("indices", None)
     if packing_key is not None:
         params = {**params, "shared_packing": packing_key}
     blob = json.dumps(params, sort_keys=True, separators=(",", ":"))

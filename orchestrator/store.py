@@ -136,15 +136,18 @@ class Store:
 
     # --- results ---------------------------------------------------------------------
 
-    def record_result(self, record: RunRecord, indices: dict[str, Any] | None, executor: str = "local") -> None:
-        """One attempt and the case's latest result, in one transaction."""
+    def record_result(self, record: RunRecord, indices: dict[str, Any] | None, executor: str = "local",
+                      attempt: bool = True) -> None:
+        """One attempt and the case's latest result, in one transaction. ``attempt=False``:
+        the same run read again (new index settings): only the result changes."""
         now = time.time()
         idx = indices or {}
         with self.transaction() as c:
-            c.execute("INSERT INTO attempts (case_id, executor, finished_at, status, reason, returncode, "
-                      "error_line, wall_time, log_tail) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                      (record.case_id, executor, now, record.status, record.reason, record.returncode,
-                       record.error_line, record.wall_time, record.log_tail))
+            if attempt:
+                c.execute("INSERT INTO attempts (case_id, executor, finished_at, status, reason, returncode, "
+                          "error_line, wall_time, log_tail) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                          (record.case_id, executor, now, record.status, record.reason, record.returncode,
+                           record.error_line, record.wall_time, record.log_tail))
             n = c.execute("SELECT COUNT(*) FROM attempts WHERE case_id = ?", (record.case_id,)).fetchone()[0]
             c.execute("INSERT OR REPLACE INTO results VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                       (record.case_id, record.status, record.reason, n, record.wall_time,

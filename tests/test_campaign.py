@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import textwrap
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from orchestrator.casedir import write_json_atomic
 from orchestrator.campaign import SEED_OFFSET_PER_REPEAT, design_cases, load_campaign
 from orchestrator.design import Factor, box_behnken, plackett_burman
 from orchestrator.errors import ConfigError
+from orchestrator.indices import IndexSettings
 from orchestrator.models import RunRecord
 from orchestrator.store import Store
 
@@ -93,7 +95,8 @@ class FakeExecutor:
                 on_finished(d, RunRecord(meta["case_id"], "failed", "injected failure", 0.1, 1, "ERROR: boom"), None)
                 continue
             idx = truth(meta["parameters"])
-            idx["flags"] = []
+            # as the real evaluate(): the indices say which settings computed them
+            idx["flags"], idx["settings"] = [], asdict(IndexSettings.from_mapping(meta["indices"]))
             on_finished(d, RunRecord(meta["case_id"], "ok", "finished", 0.1, 0,
                                      packing={"plate_stress": 1e6, "compression_ratio": 0.12}), idx)
 
@@ -214,16 +217,20 @@ def test_dry_run_runs_nothing(tmp_path, fake, capsys):
 def test_plan_cases_sorts_by_stored_result():
     from orchestrator.store import ResultRow
 
-    loaded = None  # plan_cases needs only ids
-    planned = [type("P", (), {"case_id": cid})() for cid in ("a", "b", "c", "a")]
-    results = {"a": ResultRow("a", "ok", "", 1, {}, {}), "b": ResultRow("b", "timeout", "", 1, None, {})}
+    now, before = {"picker": "threshold"}, {"picker": "aic"}
+    planned = [type("P", (), {"case_id": cid, "index_settings": now})() for cid in ("a", "b", "c", "a", "d", "e")]
+    results = {"a": ResultRow("a", "ok", "", 1, {"settings": now}, {}),
+               "b": ResultRow("b", "timeout", "", 1, None, {}),
+               # finished runs read with other index settings: read again, whatever they gave
+               "d": ResultRow("d", "ok", "", 1, {"settings": before}, {}),
+               "e": ResultRow("e", "flagged", "", 1, {"settings": before}, {})}
     plan = pipeline.plan_cases(planned, results, retry_failed=False)
     assert [p.case_id for p in plan.skip] == ["a"]
     assert [p.case_id for p in plan.failed] == ["b"]
     assert [p.case_id for p in plan.run] == ["c"]
+    assert [p.case_id for p in plan.reevaluate] == ["d", "e"]
     plan = pipeline.plan_cases(planned, results, retry_failed=True)
     assert [p.case_id for p in plan.retry] == ["b"]
-    del loaded
 
 
 def test_centre_points_get_distinct_seeds(tmp_path):

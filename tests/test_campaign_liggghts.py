@@ -138,3 +138,35 @@ def test_a_failing_shared_packing_fails_its_cases_with_its_reason(tmp_path):
     with Store(path.with_suffix(".sqlite")) as store:
         reasons = [a["reason"] for a in store.attempts() if a["status"] == "timeout"]
     assert all("shared packing" in r and "timeout" in r for r in reasons)
+
+
+def test_changed_index_settings_reread_the_records_without_rerunning_liggghts(tmp_path):
+    path = campaign(tmp_path, FACTORS, EXECUTOR)
+    first = calibrate(path, timeout=600)
+    assert first.returncode == 0, first.stderr
+    before = table(path)
+    with Store(path.with_suffix(".sqlite")) as store:
+        attempts = len(store.attempts())
+        screening_before = store.stage("screening")["result"]
+    # the same campaign, its base case now asking for the AIC picker
+    base = tmp_path / "micro_aic.toml"
+    base.write_text(MICRO.read_text() + '\n[indices]\npicker = "aic"\n')
+    path = campaign(tmp_path, FACTORS, EXECUTOR, base=base)
+    second = calibrate(path, timeout=600)
+    assert second.returncode == 0, second.stderr
+    assert "4 to re-evaluate" in second.stdout + second.stderr
+    after = table(path)
+    with Store(path.with_suffix(".sqlite")) as store:
+        assert len(store.attempts()) == attempts, "LIGGGHTS ran again"
+        results = store.results()
+        screening_after = store.stage("screening")["result"]
+    assert list(after["case_id"]) == list(before["case_id"])
+    from orchestrator.signals import case_indices
+
+    for cid, row in results.items():
+        assert row.indices["settings"]["picker"] == "aic"
+        aic = case_indices(path.parent / "t.runs" / "cases" / cid, picker="aic")
+        assert row.indices["velocity"] == pytest.approx(aic.velocity, rel=1e-12)
+    # the picker moved the velocities, and the screening was recomputed from the new ones
+    assert not (after["velocity"].to_numpy() == before["velocity"].to_numpy()).all()
+    assert screening_after["anova"]["velocity"] != screening_before["anova"]["velocity"]

@@ -116,8 +116,8 @@ class Campaign(_Section):
     #: every case only re-assigns its soil and relaxes (faster, but see docs/campaign.md:
     #: friction changes the compressed state); "none" (or false): every case packs its own.
     #: true means "fill". Default "none": measured on the demo screening (bench/protocol.py),
-    #: sharing moved the indices by 6-9 % on average against fresh packings, more than the
-    #: 5 % a verification is judged by, so it is a lever to opt into, not a default.
+    #: sharing moved the indices as far as another packing seed does (6-12 % on average)
+    #: and changed the screening's kept factors, for 14 % less time ("fill").
     reuse_packings: Literal["fill", "compressed", "none"] = "none"
     #: soil fields a shared packing is made with, taken from each case (so cases that
     #: differ in them get their own packing); the other soil fields come from the base

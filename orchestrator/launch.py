@@ -370,25 +370,39 @@ def early_stop_rule(meta: dict[str, Any], margin: float) -> Callable[[str, str],
 
 class CoreSlots:
     """Cores shared by the cases of a pool: a stage holds as many as it runs processes, so
-    the cores stay busy (two packings at once) without oversubscription (a wave pair waits
-    for two). Acquired all at once, so two cases never deadlock holding one each."""
+    the cores stay busy (two packings at once) without oversubscribing MPI ranks. Acquired
+    all at once, so two cases never deadlock holding one each."""
 
     def __init__(self, cores: int) -> None:
         self.cores, self.free = cores, cores
         self._cond = threading.Condition()
 
     @contextlib.contextmanager
-    def hold(self, n: int):
+    def hold(self, n: int, at_least: int | None = None):
+        """Hold ``n`` cores, or as soon as ``at_least`` are free, as many as are free
+        (then up to ``n``)."""
         n = min(n, self.cores)
+        at_least = n if at_least is None else min(at_least, n)
         with self._cond:
-            self._cond.wait_for(lambda: self.free >= n)
-            self.free -= n
+            self._cond.wait_for(lambda: self.free >= at_least)
+            held = min(n, self.free)
+            self.free -= held
         try:
-            yield
+            yield held
         finally:
             with self._cond:
-                self.free += n
+                self.free += held
                 self._cond.notify_all()
+
+
+def stage_cores(step: str | list[str], np: int) -> tuple[int, int]:
+    """(cores wanted, cores enough to start) of a stage. A wave pair is two processes; on
+    one rank each it starts on one free core rather than leave that core idle until a
+    second frees (the pair's short runs then share it with the other case's stage). MPI
+    ranks are never oversubscribed: they busy-wait."""
+    if not isinstance(step, list):
+        return np, np
+    return 2 * np, (1 if np == 1 else 2 * np)
 
 
 def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None,
@@ -419,9 +433,9 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
         plan = [*plan[:-2], plan[-2:]]
     stop_at = None
     for step in plan:
-        # a pool lends its cores stage by stage: the wave pair takes two shares, others one
+        # a pool lends its cores stage by stage (stage_cores)
         asked = time.monotonic()
-        with (slots.hold(2 * np if isinstance(step, list) else np) if slots else contextlib.nullcontext()):
+        with (slots.hold(*stage_cores(step, np)) if slots else contextlib.nullcontext()):
             start += time.monotonic() - asked  # waiting for cores is not the case's time
             remaining = timeout - (time.monotonic() - start)
             if isinstance(step, list):

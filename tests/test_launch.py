@@ -201,3 +201,16 @@ def test_core_slots_share_cores_without_oversubscription():
     # asking for more cores than exist takes them all rather than waiting for ever
     with slots.hold(5):
         assert slots.free == 0
+
+
+def test_a_single_rank_wave_pair_starts_on_one_free_core_mpi_ranks_wait_for_all():
+    slots = launch.CoreSlots(2)
+    with slots.hold(1):  # another case's packing
+        # np = 1: the pair takes the one free core at once
+        want, enough = launch.stage_cores(["in.wave_reference", "in.wave_excited"], 1)
+        with slots.hold(want, at_least=enough) as held:
+            assert held == 1 and slots.free == 0
+    with slots.hold(*launch.stage_cores(["a", "b"], 1)) as held:
+        assert held == 2  # both free: it takes both
+    assert launch.stage_cores(["a", "b"], 2) == (4, 4)
+    assert launch.stage_cores("in.packing", 2) == (2, 2)

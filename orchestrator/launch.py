@@ -271,13 +271,29 @@ def _common_records(case_dir: Path, files: list[str]) -> list[list[str]]:
     return out
 
 
+def judge_prefixes(ref: list[str], exc: list[str], judged: int, chunk: int,
+                   stop_rule: Callable[[str, str], float | None]) -> tuple[tuple[int, float] | None, int]:
+    """Ask ``stop_rule`` about the record prefixes of ``judged + chunk``, ``judged + 2 chunk``,
+    ... lines that both records have complete. Returns ((lines, stop time) of the first it
+    accepts, or None) and the lines judged so far. Judging fixed prefixes, not whatever was
+    written when asdem looked, makes where a run stops (and so its indices) the same
+    however fast the two runs went."""
+    n = min(len(ref), len(exc))
+    while judged + chunk <= n:
+        judged += chunk
+        stop_at = stop_rule("".join(ref[:judged]), "".join(exc[:judged]))
+        if stop_at is not None:
+            return (judged, stop_at), judged
+    return None, judged
+
+
 def run_wave_pair(case_dir: Path, decks: list[str], records: list[str], timeout: float, np: int,
                   mpi_launcher: str, stop_rule: Callable[[str, str], float | None] | None,
-                  poll_s: float = 0.5) -> tuple[list[StageResult], list[str], float | None]:
+                  poll_s: float = 0.5, chunk: int = 50) -> tuple[list[StageResult], list[str], float | None]:
     """Run the reference and the excited wave decks side by side. With ``stop_rule``
-    (called on the two records' common complete text; returns the time to stop at, or
-    None), both are stopped once the first wave is received and gated, and both records
-    are cut to the same rows. Returns the stage results, log texts and the stop time."""
+    (called on prefixes of ``chunk`` lines more at a time; returns the time to stop at,
+    or None), both are stopped once the first wave is received and gated, and both
+    records are cut to that prefix. Returns the stage results, log texts and the stop time."""
     started = [_start(case_dir, d, np, mpi_launcher) for d in decks]
     if any(isinstance(s, StageResult) for s in started):
         for s in started:
@@ -285,7 +301,8 @@ def run_wave_pair(case_dir: Path, decks: list[str], records: list[str], timeout:
                 _kill(s)
         return [s if isinstance(s, StageResult) else _finish(case_dir, s)[0] for s in started], ["", ""], None
     deadline = time.monotonic() + timeout
-    stop_at: float | None = None
+    stop: tuple[int, float] | None = None
+    judged = 0
     timed_out = False
     try:
         while any(s.proc.poll() is None for s in started):
@@ -295,23 +312,20 @@ def run_wave_pair(case_dir: Path, decks: list[str], records: list[str], timeout:
             time.sleep(poll_s)
             if stop_rule is None or any(s.proc.poll() not in (None, 0) for s in started):
                 continue
-            ref, exc = _common_records(case_dir, records)
-            n = min(len(ref), len(exc))
-            if n > 2:
-                stop_at = stop_rule("".join(ref[:n]), "".join(exc[:n]))
-                if stop_at is not None:
-                    break
+            stop, judged = judge_prefixes(*_common_records(case_dir, records), judged, chunk, stop_rule)
+            if stop is not None:
+                break
     finally:
         for s in started:
             if s.proc.poll() is None:
                 _kill(s)
-    if stop_at is not None:
+    if stop is not None:
         ref, exc = _common_records(case_dir, records)
-        n = min(len(ref), len(exc))
         for name, lines in zip(records, (ref, exc)):
             tmp = case_dir / f".{name}.tmp"
-            tmp.write_text("".join(lines[:n]))
+            tmp.write_text("".join(lines[:stop[0]]))
             os.replace(tmp, case_dir / name)
+    stop_at = stop[1] if stop is not None else None
     results = [_finish(case_dir, s, timed_out=timed_out, stopped=stop_at is not None) for s in started]
     return [r for r, _ in results], [t for _, t in results], stop_at
 
@@ -440,8 +454,10 @@ def run_case(case_dir: Path, timeout: float | None = None, np: int | None = None
             remaining = timeout - (time.monotonic() - start)
             if isinstance(step, list):
                 records = [meta["records"]["reference"], meta["records"]["excited"]]
+                # the rule is asked once per drive period of samples
+                chunk = max(1, round(1.0 / (meta["wave"]["frequency"] * meta["wave"]["sample_interval"])))
                 results, texts, stop_at = run_wave_pair(case_dir, step, records, remaining, np, mpi_launcher,
-                                                        early_stop_rule(meta, float(early["margin"])))
+                                                        early_stop_rule(meta, float(early["margin"])), chunk=chunk)
             else:
                 result, text = run_stage(case_dir, step, remaining, np, mpi_launcher)
                 results, texts = [result], [text]

@@ -320,3 +320,16 @@ def test_fill_region_too_low_for_one_particle():
     # 5 mm of wall is two diameters, but 20 % of it leaves no room to insert one
     msg = refused({"box": {"height": 0.005, "fill_height_fraction": 0.2}})
     assert "box.fill_height_fraction = 0.2" in msg and "no room" in msg
+
+
+def test_every_protocol_field_is_documented_with_its_default():
+    import json
+    import re
+
+    from orchestrator.config import Protocol
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "case-file.md").read_text()
+    rows = dict(re.findall(r"^\| `(\w+)` \| `?([^|`]+?)`? \|", doc, flags=re.M))
+    for name, field in Protocol.model_fields.items():
+        assert name in rows, f"docs/case-file.md does not document protocol.{name}"
+        assert json.loads(rows[name].strip()) == field.default, f"protocol.{name}: docs {rows[name]!r}, schema {field.default!r}"

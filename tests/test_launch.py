@@ -214,3 +214,31 @@ def test_a_single_rank_wave_pair_starts_on_one_free_core_mpi_ranks_wait_for_all(
         assert held == 2  # both free: it takes both
     assert launch.stage_cores(["a", "b"], 2) == (4, 4)
     assert launch.stage_cores("in.packing", 2) == (2, 2)
+
+
+def test_where_early_stop_cuts_does_not_depend_on_when_asdem_looks():
+    """The rule judges fixed prefixes (one drive period of samples more each time), so the
+    cut, and the indices read from it, are the same however the records grew between looks."""
+    import json
+    import random
+
+    case = Path(__file__).resolve().parent / "data" / "smoke_case"
+    meta = json.loads((case / "case.json").read_text())
+    rule = launch.early_stop_rule(meta, 0.5)
+    ref = (case / "recv_reference.txt").read_text().splitlines(keepends=True)
+    exc = (case / "recv_excited.txt").read_text().splitlines(keepends=True)
+    chunk = round(1 / (meta["wave"]["frequency"] * meta["wave"]["sample_interval"]))
+    stops = []
+    for seed in range(4):
+        rng, seen, judged, stop = random.Random(seed), 0, 0, None
+        while stop is None and seen < len(ref):
+            seen = min(len(ref), seen + rng.randint(1, 700))  # what one look finds written
+            # the excited run may be ahead of the reference: only common lines count
+            stop, judged = launch.judge_prefixes(ref[:seen], exc[:seen + rng.randint(0, 50)], judged, chunk, rule)
+        stops.append(stop)
+    assert stops[0] is not None and len(set(stops)) == 1
+    lines = stops[0][0]
+    assert lines % chunk == 0 and lines < len(ref)
+    # the first prefix the rule accepts, not a later one
+    assert rule("".join(ref[:lines]), "".join(exc[:lines])) is not None
+    assert rule("".join(ref[:lines - chunk]), "".join(exc[:lines - chunk])) is None

@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -122,13 +123,15 @@ def test_optimize_without_goal_refused(results):
     assert isinstance(r.exception, ConfigError) and "goal" in str(r.exception)
 
 
-@pytest.mark.skipif(shutil.which("asdem") is None, reason="console script not installed")
 def test_exit_code_2_and_message_through_main(results, tmp_path):
+    # the console script pip installed beside this interpreter (a venv's bin need not be on PATH)
+    asdem = shutil.which("asdem", path=str(Path(sys.executable).parent)) or shutil.which("asdem")
+    assert asdem, "the asdem console script is not installed (pip install -e .)"
     bad = tmp_path / "bad.csv"
     d = pd.read_csv(results).astype({"velocity": object})
     d.loc[4, "velocity"] = "n/a?"
     d.to_csv(bad, index=False)
-    p = subprocess.run(["asdem", "analyze", str(bad), "--factors", FACTORS, "--responses", "velocity", *LEVELS],
+    p = subprocess.run([asdem, "analyze", str(bad), "--factors", FACTORS, "--responses", "velocity", *LEVELS],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert "'velocity'" in p.stderr and "data row 5" in p.stderr

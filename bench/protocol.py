@@ -4,13 +4,14 @@ Configurations of the same design, run one after another in one sitting:
 
 - ``study``: every case fills, settles and compresses its own packing, then runs both
   wave runs at a fixed 1e-8 s step for the full record, one case after another (jobs=1).
-  (The fill runs at asdem's auto fill step here too: a 1e-8 s fill would take ~25 min a
-  case, and another fill step is another packing, so no per-case comparison.)
-- ``fresh``: asdem's defaults: every case packs its own, auto wave step, early stop, the
-  local pool on all cores. Same packings as ``study``: its differences are the levers'.
-- ``fill``: the levers plus shared settled fills (``reuse_packings = "fill"``, the demo's
-  choice): one fill per distinct (friction, rolling friction, restitution), compressed by
-  each case with its own soil.
+  (The fill runs at asdem's auto fill step here too: a 1e-8 s fill took 31 min for one
+  demo case, and another fill step is another packing, so no per-case comparison.)
+- ``fresh``: the demo's settings: every case packs its own, auto wave step, the local
+  pool on all cores (early stop as the demo case says). Same packings as ``study``: its
+  differences are the levers'.
+- ``fill``: the levers plus shared settled fills (``reuse_packings = "fill"``): one fill
+  per distinct (friction, rolling friction, restitution), compressed by each case with its
+  own soil.
 - ``compressed``: the levers plus shared compressed packings (one per distinct
   ``packing_soil``), re-assigned and relaxed by each case.
 - ``one_packing``: shared compressed packings with ``packing_soil = []``: one packing per
@@ -73,6 +74,7 @@ def campaign_file(work: Path, name: str, conf: dict) -> Path:
 
 
 def run(work: Path, name: str, stage: str) -> tuple[float, dict, dict]:
+    """Wall time, index rows by (stage, run) and the screening's conclusions of one configuration."""
     conf = CONFIGS[name]
     loaded = load_campaign(campaign_file(work, name, conf), conf.get("set", []))
     start = time.perf_counter()
@@ -82,10 +84,10 @@ def run(work: Path, name: str, stage: str) -> tuple[float, dict, dict]:
     wall = time.perf_counter() - start
     with Store(loaded.store_path) as store:
         table = store.results_table()
-        screening = (store.stage("screening") or {}).get("result") or {}
+        concluded = conclusions((store.stage("screening") or {}).get("result") or {}, loaded.campaign.alpha)
     rows = {(r.stage, r.run): {**{k: getattr(r, k) for k in INDICES}, "status": r.status}
             for r in table.itertuples()}
-    return wall, rows, screening
+    return wall, rows, concluded
 
 
 def rel_diff(a: dict, b: dict) -> dict:
@@ -99,9 +101,9 @@ def rel_diff(a: dict, b: dict) -> dict:
     return out
 
 
-def conclusions(screening: dict, alpha: float = 0.05) -> dict:
-    """What the screening concluded: kept factors; per response the significant factors
-    and the coded effects (coefficients)."""
+def conclusions(screening: dict, alpha: float) -> dict:
+    """What the screening concluded: kept factors; per response the factors significant at
+    the campaign's ``alpha`` and the coded effects (coefficients)."""
     out = {"kept": screening.get("kept", [])}
     for resp in RESPONSES:
         fit = (screening.get("anova") or {}).get(resp) or {}
@@ -144,8 +146,7 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="asdem-protocol-"))
     walls, rows, concl = {}, {}, {}
     for name in names:
-        walls[name], rows[name], screening = run(work, name, args.stage)
-        concl[name] = conclusions(screening)
+        walls[name], rows[name], concl[name] = run(work, name, args.stage)
     result = {"benchmark": "protocol", "design": args.stage, "cases": len(rows[ref]), "reference": ref,
               "wall_s": walls,
               "not_ok": {n: sorted(f"{k[0]} run {k[1]}: {v['status']}" for k, v in r.items() if v["status"] != "ok")

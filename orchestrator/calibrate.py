@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 from rich.console import Console
 
-from orchestrator import analysis, design as doe, desirability
+from orchestrator import analysis, config as cfg, design as doe, desirability
 from orchestrator.campaign import LoadedCampaign, PlannedCase, design_cases, inputs_hash, packing_case, point_cases
 from orchestrator.casedir import write_case_dir, write_json_atomic
 from orchestrator.errors import ConfigError
@@ -157,7 +157,7 @@ def _sync_index_settings(case_dir: Path, p: PlannedCase) -> bool:
         return False
     if meta.get("case_id") != p.case_id:
         return False
-    wanted = p.case.indices.model_dump(mode="json", exclude_none=True)
+    wanted = cfg.index_settings_json(p.case)
     if meta.get("indices") != wanted:
         write_json_atomic(case_dir / "case.json", {**meta, "indices": wanted})
     return True

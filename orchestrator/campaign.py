@@ -216,19 +216,15 @@ class PlannedCase:
     @property
     def index_settings(self) -> dict[str, Any]:
         """The complete index settings (every default filled in) its result must be computed with."""
-        return index_settings(self.case)
+        from orchestrator.indices import IndexSettings
+
+        return asdict(IndexSettings.from_mapping(cfg.index_settings_json(self.case)))
 
     @property
     def result_key(self) -> str:
         """What a stage's result depends on for this run: the case (its LIGGGHTS run) and
         the index settings that read it."""
         return f"{self.case_id}/{inputs_hash(self.index_settings)}"
-
-
-def index_settings(case: cfg.Case) -> dict[str, Any]:
-    from orchestrator.indices import IndexSettings
-
-    return asdict(IndexSettings.from_mapping(case.indices.model_dump(mode="json", exclude_none=True)))
 
 
 def load_campaign(path: Path, overrides: list[str] | None = None) -> LoadedCampaign:

@@ -490,6 +490,12 @@ def packing_parameters(case: Case) -> dict[str, Any]:
     return out
 
 
+def index_settings_json(case: Case) -> dict[str, Any]:
+    """The case's ``[indices]`` settings as given (case.json's ``"indices"``); defaults are
+    filled in by the indices module."""
+    return case.indices.model_dump(mode="json", exclude_none=True)
+
+
 def canonical_parameters(case: Case) -> dict[str, Any]:
     """Every parameter with defaults filled in (JSON-ready); the case id hashes this."""
     data = case.model_dump(mode="json")

@@ -340,7 +340,7 @@ def render_case(case: Case, packing_key: str | None = None, level: str = "fill")
             "hard_particles": cfg.needs_hard_particles(case),
         },
         "wave": wave_meta(case),
-        "indices": case.indices.model_dump(mode="json", exclude_none=True),
+        "indices": cfg.index_settings_json(case),
         "execution": case.execution.model_dump(mode="json"),
         "stages": [first, *WAVE_DECKS.values()],
         "records": dict(RECORD_FILES),

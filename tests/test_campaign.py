@@ -352,20 +352,13 @@ def test_packings_are_not_shared_unless_asked(tmp_path):
 
 def test_the_documented_campaign_defaults_are_the_schema_defaults():
     """docs/campaign.md's table of top-level fields gives each default as the schema has it."""
-    import re
+    from doc_tables import documented_defaults
 
     from orchestrator.campaign import Campaign
 
-    doc = (Path(__file__).resolve().parent.parent / "docs" / "campaign.md").read_text()
-    checked = {}
-    for name, cell in re.findall(r"^\| `(\w+)` \| `?([^|`]+)`? \|", doc, flags=re.M):
-        field = Campaign.model_fields.get(name)
-        if field is None or field.is_required():
-            continue
-        try:
-            documented = json.loads(cell.strip())
-        except json.JSONDecodeError:
-            continue  # a described default ("1..replicates")
-        checked[name] = documented
-        assert documented == field.default, f"docs/campaign.md says {name} = {cell!r}, the schema {field.default!r}"
+    checked = {name: value for name, value in documented_defaults("campaign.md").items()
+               if name in Campaign.model_fields and not Campaign.model_fields[name].is_required()}
+    for name, documented in checked.items():
+        default = Campaign.model_fields[name].default
+        assert documented == default, f"docs/campaign.md says {name} = {documented!r}, the schema {default!r}"
     assert {"reuse_packings", "packing_soil", "alpha", "replicates"} <= set(checked)

@@ -323,13 +323,11 @@ def test_fill_region_too_low_for_one_particle():
 
 
 def test_every_protocol_field_is_documented_with_its_default():
-    import json
-    import re
+    from doc_tables import documented_defaults
 
     from orchestrator.config import Protocol
 
-    doc = (Path(__file__).resolve().parent.parent / "docs" / "case-file.md").read_text()
-    rows = dict(re.findall(r"^\| `(\w+)` \| `?([^|`]+?)`? \|", doc, flags=re.M))
+    rows = documented_defaults("case-file.md")
     for name, field in Protocol.model_fields.items():
         assert name in rows, f"docs/case-file.md does not document protocol.{name}"
-        assert json.loads(rows[name].strip()) == field.default, f"protocol.{name}: docs {rows[name]!r}, schema {field.default!r}"
+        assert rows[name] == field.default, f"protocol.{name}: docs {rows[name]!r}, schema {field.default!r}"

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from rich.console import Console
 
-from orchestrator import analysis, config as cfg, design as doe, desirability, intervals, launch, noise
+from orchestrator import analysis, bands, config as cfg, design as doe, desirability, intervals, launch, noise
 from orchestrator.campaign import (LoadedCampaign, PlannedCase, case_at, design_cases, inputs_hash, packing_case,
                                    point_cases, screening_design)
 from orchestrator import casedir
@@ -489,7 +489,7 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             return out
 
         # 4. desirability optimisation -------------------------------------------------
-        key = inputs_hash("optimize", out["surface"], c.optimize, c.responses)
+        key = inputs_hash("optimize", out["surface"], c.optimize, c.responses, c.response_sd)
         result = _stage_done(store, "optimize", key)
         if result is None:
             table, _ = stage_table(store, "surface", responses, True)
@@ -497,22 +497,12 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             table = point_means(table, responses) if per_point > 1 else table
             models = _surface_models(table, surface_factors, responses, s.model, s.reduce, _reduction(c))
             bounds = _coded_bounds(surface_factors, c.optimize.widen)
-            optima = {}
-            goal = {r: desirability.Goal(r, "target", target=t) for r, t in c.responses.items()}
             combos = {"all": responses} | ({f"{r} alone": [r] for r in responses} if len(responses) > 1 else {})
             # labels: "all" = every target together; "<response> alone" = that target only
-            for label, rs in combos.items():
-                opt = desirability.optimize({r: models[r] for r in rs}, [goal[r] for r in rs], bounds_coded=bounds,
-                                            n_starts=c.optimize.n_starts, seed=c.optimize.seed,
-                                            n_alternatives=c.optimize.alternatives)
-                entry = opt.to_json()
-                # predictions of every response at this optimum (also those not optimised)
-                x = np.array([[opt.coded[f.name] for f in surface_factors]])
-                entry["predicted"] = {r: float(models[r].predict(x)[0]) for r in responses}
-                entry["intervals"] = {r: _intervals_at(models[r], opt.coded, len(c.verify_seeds), per_point)
-                                      for r in responses}
-                optima[label] = entry
-            result = {"optima": optima, "bounds_coded": {f.name: list(b) for f, b in zip(surface_factors, bounds)}}
+            optima = {label: _optimum(c, models, surface_factors, bounds, rs, per_point) for label, rs in combos.items()}
+            result = {"optima": optima, "bounds_coded": {f.name: list(b) for f, b in zip(surface_factors, bounds)},
+                      "bands": bands.parameter_bands(models, surface_factors, bounds, c.responses, c.response_sd,
+                                                     per_point)}
             store.save_stage("optimize", key, "done", result)
         out["optimize"] = result
         if stop_after("optimize"):
@@ -520,42 +510,182 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
 
         # 5. verification runs: fresh seeds, verdict fixed before they run -------------
         optima = out["optimize"]["optima"]
-        labels = list(optima)
-        points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
-        planned = point_cases(loaded, "verify", points, seeds=c.verify_seeds)
-        tolerance = {r: c.verify.tolerance(r) for r in responses}
-        criterion = {"seeds": c.verify_seeds, "tolerance_pct": tolerance, "targets": c.responses,
-                     "rule": "pass when |mean of the runs - measured| / measured x 100 <= tolerance_pct"}
-        key = inputs_hash("verify", [p.result_key for p in planned], c.responses, criterion)
-        if not options.dry_run and _stage_done(store, "verify", key) is None:
-            store.set_meta("verification_criterion", criterion)
-
-        def analyse_verification(table: pd.DataFrame) -> dict[str, Any]:
-            runs, simulated = {}, {}
-            for i, label in enumerate(labels, start=1):
-                rows = table[table["run"] == i]  # this optimum's fresh seeds
-                if len(rows):
-                    runs[label] = {r: [float(v) for v in rows[r]] for r in responses}
-                    simulated[label] = {r: float(rows[r].mean()) for r in responses}
-                    simulated[label]["plate_stress"] = float(rows["plate_stress"].mean())
-            return {"points": dict(zip(labels, points)), "simulated": simulated, "runs": runs,
-                    "criterion": criterion,
-                    "table": verification_table(optima, runs, c.responses, tolerance,
-                                                _confirmation_intervals(out, labels))}
-
-        result = _case_stage(store, loaded, options, console, "verify", planned, key, True, analyse_verification)
+        result = _verify_stage(loaded, store, options, console, "verify", optima, fixed, c.verify_seeds)
         if result is None:
             return {"dry_run": True}
         out["verify"] = result
         if stop_after("verify"):
             return out
+
+        # 6. refinement rounds: while the all-targets optimum fails a verdict ---------------
+        out["rounds"] = []
+        for round_no in range(1, c.refine.max_rounds + 1):
+            last = out["rounds"][-1]["verify"] if out["rounds"] else out["verify"]
+            if not failed_verdicts(last["table"], "all"):
+                break
+            result = _refine_round(loaded, store, options, console, round_no, surface_factors, fixed, out)
+            if result is None:
+                return {"dry_run": True}
+            out["rounds"].append(result)
+        out["verdict"] = final_verdict(out)
+        if not options.dry_run:
+            # which rounds belong to this answer (a stored refine stage of an earlier run
+            # with other settings is not part of it)
+            store.save_stage("verdict", inputs_hash("verdict", out["verify"], out["rounds"]), "done",
+                             {"rounds": out["rounds"], "verdict": out["verdict"]})
+        stop_after("refine")
     return out
 
 
-def _confirmation_intervals(out: dict[str, Any], labels: list[str]) -> dict[str, dict[str, Any]]:
-    """The model's intervals at each optimum for the mean of its verification runs, as
-    the optimize stage stored them."""
-    return {label: (out["optimize"]["optima"][label].get("intervals") or {}) for label in labels}
+def _optimum(c, models: dict[str, analysis.SurfaceFit], factors: list[doe.Factor], bounds: list[tuple[float, float]],
+             rs: list[str], per_point: int) -> dict[str, Any]:
+    """The desirability optimum for the targets ``rs`` with the predictions of every
+    response there and the model's intervals for the mean of the verification runs."""
+    goal = {r: desirability.Goal(r, "target", target=t) for r, t in c.responses.items()}
+    opt = desirability.optimize({r: models[r] for r in rs}, [goal[r] for r in rs], bounds_coded=bounds,
+                                n_starts=c.optimize.n_starts, seed=c.optimize.seed,
+                                n_alternatives=c.optimize.alternatives)
+    entry = opt.to_json()
+    # predictions of every response at this optimum (also those not optimised)
+    x = np.array([[opt.coded[f.name] for f in factors]])
+    entry["predicted"] = {r: float(models[r].predict(x)[0]) for r in c.responses}
+    entry["intervals"] = {r: _intervals_at(models[r], opt.coded, len(c.verify_seeds), per_point) for r in c.responses}
+    return entry
+
+
+def _verify_stage(loaded: LoadedCampaign, store: Store, options: RunOptions, console: Console, stage: str,
+                  optima: dict[str, dict[str, Any]], fixed: dict[str, float], seeds: list[int]
+                  ) -> dict[str, Any] | None:
+    """Run every optimum at the fresh ``seeds``; the criterion goes into the store before
+    the runs start. None on a dry run."""
+    c = loaded.campaign
+    responses = list(c.responses)
+    labels = list(optima)
+    points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
+    planned = point_cases(loaded, stage, points, seeds=seeds)
+    tolerance = {r: c.verify.tolerance(r) for r in responses}
+    criterion = {"seeds": seeds, "tolerance_pct": tolerance, "targets": c.responses,
+                 "rule": "pass when |mean of the runs - measured| / measured x 100 <= tolerance_pct"}
+    key = inputs_hash(stage, [p.result_key for p in planned], c.responses, criterion)
+    if not options.dry_run and _stage_done(store, stage, key) is None:
+        store.set_meta("verification_criterion" if stage == "verify" else f"verification_criterion_{stage}",
+                       criterion)
+
+    def analyse_verification(table: pd.DataFrame) -> dict[str, Any]:
+        runs, simulated = {}, {}
+        for i, label in enumerate(labels, start=1):
+            rows = table[table["run"] == i]  # this optimum's fresh seeds
+            if len(rows):
+                runs[label] = {r: [float(v) for v in rows[r]] for r in responses}
+                simulated[label] = {r: float(rows[r].mean()) for r in responses}
+                simulated[label]["plate_stress"] = float(rows["plate_stress"].mean())
+        intervals_at = {label: (optima[label].get("intervals") or {}) for label in labels}
+        return {"points": dict(zip(labels, points)), "simulated": simulated, "runs": runs, "criterion": criterion,
+                "table": verification_table(optima, runs, c.responses, tolerance, intervals_at)}
+
+    return _case_stage(store, loaded, options, console, stage, planned, key, True, analyse_verification)
+
+
+def failed_verdicts(table: list[dict[str, Any]], label: str) -> list[str]:
+    """The responses of optimum ``label`` whose verdict is not a pass (pure)."""
+    return [row["response"] for row in table if row["optimum"] == label and row.get("verdict") not in (None, "pass")]
+
+
+def final_verdict(out: dict[str, Any]) -> dict[str, Any]:
+    """The calibration's answer (pure): the all-targets optimum of the last round, its
+    verification rows and whether every response passed."""
+    if out.get("rounds"):
+        last = out["rounds"][-1]
+        label, optimum, verify = last["label"], last["optimum"], last["verify"]
+    else:
+        label, optimum, verify = "all", out["optimize"]["optima"]["all"], out["verify"]
+    rows = [row for row in verify["table"] if row["optimum"] == label]
+    return {"round": len(out.get("rounds") or []), "label": label, "parameters": optimum["optimum"]["natural"],
+            "rows": rows, "passed": bool(rows) and all(row.get("verdict") == "pass" for row in rows)}
+
+
+def local_box(factors: list[doe.Factor], bounds: list[tuple[float, float]], centre_natural: dict[str, float],
+              half_width: float) -> tuple[list[float], list[float]]:
+    """Centre and half width (coded units of ``factors``) of a refinement round's local
+    ranges (pure): ``half_width`` around the optimum, moved inwards so that the ranges
+    stay inside the optimisation ``bounds`` and narrowed where those are narrower."""
+    centre, half = [], []
+    for f, (lo, hi) in zip(factors, bounds):
+        h = min(half_width, (hi - lo) / 2)
+        x = float(f.to_coded(centre_natural[f.name]))
+        centre.append(min(max(x, lo + h), hi - h))
+        half.append(h)
+    return centre, half
+
+
+def _points_inside(frames: list[pd.DataFrame], factors: tuple[doe.Factor, ...]) -> pd.DataFrame:
+    """The design points (one row each) of several stages that lie inside the ranges of
+    ``factors`` (to a relative 1e-9 of each range), numbered 1.. in order."""
+    table = pd.concat(frames, ignore_index=True)
+    inside = np.ones(len(table), dtype=bool)
+    for f in factors:
+        eps = 1e-9 * (f.high - f.low)
+        inside &= (table[f.name] >= f.low - eps).to_numpy() & (table[f.name] <= f.high + eps).to_numpy()
+    table = table[inside].reset_index(drop=True)
+    table["run"] = np.arange(1, len(table) + 1)
+    return table
+
+
+def _refine_round(loaded: LoadedCampaign, store: Store, options: RunOptions, console: Console, round_no: int,
+                  factors: list[doe.Factor], fixed: dict[str, float], out: dict[str, Any]) -> dict[str, Any] | None:
+    """One refinement round: a local design on narrowed ranges around the last
+    all-targets optimum (in the design's shared seeds), a surface fitted to every design
+    point inside those ranges, its all-targets optimum there, verified on fresh seeds."""
+    c = loaded.campaign
+    responses = list(c.responses)
+    s = c.surface
+    previous = out["rounds"][-1]["optimum"] if out["rounds"] else out["optimize"]["optima"]["all"]
+    bounds = _coded_bounds(factors, c.optimize.widen)
+    centre, half = local_box(factors, bounds, previous["optimum"]["natural"], c.refine.half_width ** round_no)
+    local = doe.local_factors(factors, centre, half)
+    kind = c.refine.design if c.refine.design != "bbd" or len(local) >= 3 else "ccd"
+    if kind == "bbd":
+        local_design = doe.box_behnken(local, center=c.refine.center, seed=s.seed, randomize=s.randomize)
+    elif kind == "ccd":
+        local_design = doe.central_composite(local, center=c.refine.center, alpha="faced", seed=s.seed,
+                                             randomize=s.randomize)
+    else:
+        local_design = doe.full_factorial(local, center=c.refine.center, seed=s.seed, randomize=s.randomize)
+    stage = f"refine{round_no}"
+    planned = design_cases(loaded, stage, local_design, fixed=fixed)
+    per_point = out["surface"].get("per_point", 1)
+    earlier = ["surface", *(f"refine{k}" for k in range(1, round_no))]
+    key = inputs_hash(stage, [p.result_key for p in planned], earlier, [r["key"] for r in out["rounds"]],
+                      out["surface"], s, c.refine, c.optimize, c.responses, c.response_sd, c.alpha)
+    console.print(f"[bold]refinement round {round_no}[/]: the all-targets optimum failed its verdict; a local "
+                  f"{kind} around it on " + ", ".join(f"{f.name} {f.low:.4g}..{f.high:.4g}" for f in local),
+                  highlight=False)
+
+    def analyse_round(table: pd.DataFrame) -> dict[str, Any]:
+        frames = []
+        for name in [*earlier, stage]:
+            rows = table if name == stage else stage_table(store, name, responses, True)[0]
+            frames.append(point_means(rows, responses) if per_point > 1 else rows)
+        points = _points_inside(frames, local)
+        model = s.model if len(points) > len(analysis.model_terms([f.name for f in local], s.model)) + 1 else "auto"
+        models = _surface_models(points, list(local), responses, model, s.reduce, _reduction(c))
+        inner = [(-1.0, 1.0)] * len(local)
+        optimum = _optimum(c, models, list(local), inner, responses, per_point)
+        return {"round": round_no, "key": key, "label": f"all, round {round_no}", "design": local_design.metadata(),
+                "factors": [{"name": f.name, "low": f.low, "high": f.high} for f in local], "points_fitted": len(points),
+                "fits": {r: {"model": m.model, "terms": len(m.terms), "r2": m.r2, "std_dev": m.std_dev,
+                             "equation_natural": m.equation("natural")} for r, m in models.items()},
+                "optimum": optimum,
+                "bands": bands.parameter_bands(models, list(local), inner, c.responses, c.response_sd, per_point)}
+
+    result = _case_stage(store, loaded, options, console, stage, planned, key, options.drop_failed, analyse_round)
+    if result is None:
+        return None
+    verify = _verify_stage(loaded, store, options, console, f"verify{round_no}", {result["label"]: result["optimum"]},
+                           fixed, c.round_verify_seeds(round_no))
+    if verify is None:
+        return None
+    return {**result, "verify": verify}
 
 
 def _case_stage(store: Store, loaded: LoadedCampaign, options: RunOptions, console: Console, name: str,
@@ -700,7 +830,9 @@ def status(loaded: LoadedCampaign) -> dict[str, Any]:
         failures = [] if not len(table) else [
             {"stage": r.stage, "run": r.run, "replicate": r.replicate, "case_id": r.case_id, "status": r.status,
              "reason": r.reason} for r in table[~table["status"].isin(["ok", "pending"])].itertuples()]
-        return {"store": str(loaded.store_path), "stages": store.stages(), "cases": counts, "failures": failures}
+        verdict = (store.stage("verdict") or {}).get("result") or {}
+        return {"store": str(loaded.store_path), "stages": store.stages(), "cases": counts, "failures": failures,
+                "verdict": verdict.get("verdict")}
 
 
 # --- the noise study: one case over N packing seeds -----------------------------------------

@@ -149,6 +149,27 @@ class Verify(_Section):
         return float(t) if not isinstance(t, dict) else float(t.get(response, 5.0))
 
 
+class Target(_Section):
+    """A measured target with its uncertainty: ``{ value = 507, sd = 10 }``."""
+
+    value: cfg.Real(gt=0, le=1e9)
+    #: the measurement's standard deviation (response units); widens the parameter bands
+    sd: cfg.Real(ge=0, le=1e9) = 0.0
+
+
+class Refine(_Section):
+    """Refinement rounds: when a verdict of the all-targets optimum fails, a local design
+    on narrowed ranges around it (``half_width`` of the current coded range, in the same
+    shared seeds), a surface refitted to the points inside those ranges, a new optimum
+    there and its verification on fresh seeds; at most ``max_rounds`` times."""
+
+    max_rounds: Annotated[int, Field(ge=0, le=10)] = 2
+    #: half width of the local ranges, in coded units of the current surface's ranges
+    half_width: cfg.Real(gt=0, le=1) = 0.5
+    design: Literal["bbd", "ccd", "factorial"] = "bbd"
+    center: Annotated[int, Field(ge=1, le=20)] = 2
+
+
 class Executor(_Section):
     kind: Literal["local", "slurm"] = "local"
     #: concurrent cases; default = cores / ranks_per_case
@@ -186,8 +207,12 @@ class Campaign(_Section):
     def _bool_levels(cls, v: Any) -> Any:
         return {True: "fill", False: "none"}.get(v, v) if isinstance(v, bool) else v
     factors: list[FactorSpec]
-    #: measured targets, e.g. {velocity = 507, dominant_frequency = 18000}
+    #: measured targets, e.g. {velocity = 507, dominant_frequency = 18000}; a target may
+    #: carry its measurement SD: {velocity = { value = 507, sd = 10 }} (read into
+    #: ``responses`` = the values and ``response_sd``)
     responses: dict[str, cfg.Real(gt=0, le=1e9)]
+    #: the measured targets' standard deviations (0 when not given)
+    response_sd: dict[str, cfg.Real(ge=0, le=1e9)] = {}
     alpha: Annotated[float, Field(gt=0, lt=1)] = 0.05
     replicates: Annotated[int, Field(ge=1, le=50)] = 1
     #: packing seeds of the replicates (default 1..replicates)
@@ -198,7 +223,33 @@ class Campaign(_Section):
     surface: Surface = Surface()
     optimize: Optimize = Optimize()
     verify: Verify = Verify()
+    refine: Refine = Refine()
     executor: Executor = Executor()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _targets_with_sd(cls, data: Any) -> Any:
+        """``responses.X = { value, sd }`` -> ``responses.X = value``, ``response_sd.X = sd``
+        (plain numbers keep working)."""
+        if not isinstance(data, dict) or not isinstance(data.get("responses"), dict):
+            return data
+        if not any(isinstance(v, dict) for v in data["responses"].values()):
+            return data
+        values, sds = {}, dict(data.get("response_sd") or {})
+        for name, v in data["responses"].items():
+            if isinstance(v, dict):
+                try:
+                    t = Target.model_validate(v)
+                except ValidationError as e:
+                    problems = "; ".join(f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in e.errors())
+                    raise ValueError(f"responses.{name} = {v!r}: {problems} (write a number, or "
+                                     "{ value = NUMBER, sd = NUMBER })") from None
+                if name in sds:
+                    raise ValueError(f"responses.{name}: sd given twice (in the table and in response_sd)")
+                values[name], sds[name] = t.value, t.sd
+            else:
+                values[name] = v
+        return {**data, "responses": values, "response_sd": sds}
 
     @field_validator("responses")
     @classmethod
@@ -226,9 +277,17 @@ class Campaign(_Section):
         if v.seeds is not None and len(v.seeds) != v.runs:
             raise ValueError(f"verify.seeds: {len(v.seeds)} given for verify.runs = {v.runs}")
         design_seeds = {s + SEED_OFFSET_PER_REPEAT * k for s in self.replicate_seeds for k in range(25)}
-        reused = sorted(set(self.verify_seeds) & design_seeds)
-        if reused:
-            raise ValueError(f"verify.seeds: {reused} are design seeds; verification needs fresh packings")
+        for r in range(self.refine.max_rounds + 1):
+            seeds = self.round_verify_seeds(r)
+            where = "verify.seeds" if r == 0 else f"verify.seeds + {SEED_OFFSET_PER_REPEAT * r} (refinement round {r})"
+            reused = sorted(set(seeds) & design_seeds)
+            if reused:
+                raise ValueError(f"{where}: {reused} are design seeds; verification needs fresh packings")
+            if max(seeds) > cfg.MAX_SEED:
+                raise ValueError(f"{where}: {max(seeds)} is above the largest seed {cfg.MAX_SEED}")
+        unknown = sorted(set(self.response_sd) - set(self.responses))
+        if unknown:
+            raise ValueError(f"response_sd: {unknown} are not responses of this campaign")
         if isinstance(v.tolerance_pct, dict):
             unknown = sorted(set(v.tolerance_pct) - set(self.responses))
             if unknown:
@@ -239,6 +298,11 @@ class Campaign(_Section):
     def verify_seeds(self) -> list[int]:
         v = self.verify
         return list(v.seeds) if v.seeds is not None else [VERIFY_SEED_BASE + i for i in range(1, v.runs + 1)]
+
+    def round_verify_seeds(self, round_no: int) -> list[int]:
+        """The fresh seeds of refinement round ``round_no`` (0 = the first verification):
+        the verification seeds + 1000 per round, never a design's."""
+        return [s + SEED_OFFSET_PER_REPEAT * round_no for s in self.verify_seeds]
 
     @property
     def replicate_seeds(self) -> list[int]:

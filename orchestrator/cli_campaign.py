@@ -20,10 +20,10 @@ from orchestrator.paths import output_file
 console = Console(width=None if Console().is_terminal else 170)
 
 
-def _verification(result: dict) -> Table:
+def _verification(result: dict, title: str = "Verification") -> Table:
     crit = result.get("criterion") or {}
     n = len(crit.get("seeds") or [])
-    table = Table(title=f"Verification: predicted vs simulated (mean of {n} fresh seeds) vs measured")
+    table = Table(title=f"{title}: predicted vs simulated (mean of {n} fresh seeds) vs measured")
     cols = ("optimum", "response", "predicted", "model PI", "simulated", "95 % CI", "measured", "error %",
             "tol. %", "verdict")
     for col in cols:
@@ -42,6 +42,28 @@ def _verification(result: dict) -> Table:
     return table
 
 
+def _print_answer(result: dict) -> None:
+    """The calibration's answer: the verdict of the final all-targets optimum and how well
+    the targets pin each kept factor down."""
+    from orchestrator.bands import band_summary
+
+    verdict = result.get("verdict")
+    if verdict:
+        where = "the first verification" if verdict["round"] == 0 else f"refinement round {verdict['round']}"
+        errors = ", ".join(f"{row['response']} {row['error_pct']:.2f} % (tolerance {row['tolerance_pct']:g} %)"
+                           for row in verdict["rows"] if row.get("error_pct") is not None)
+        word = "[green]PASS[/]" if verdict["passed"] else "[red]FAIL[/]"
+        console.print(f"calibration verdict: {word} after {where}: {errors}", highlight=False)
+        console.print("  parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in verdict["parameters"].items()),
+                      highlight=False)
+    bands = (result.get("optimize") or {}).get("bands")
+    if bands:
+        console.print("parameter bands (predicted responses within target +- max(measured sd, model prediction "
+                      "error)):", highlight=False)
+        for line in band_summary(bands):
+            console.print(f"  {line}", highlight=False)
+
+
 def calibrate_cmd(
     campaign_file: Path = typer.Argument(..., help="Campaign file (TOML)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan (cases to run, skip, retry) and run nothing."),
@@ -50,7 +72,7 @@ def calibrate_cmd(
     executor: Optional[str] = typer.Option(None, "--executor", help="local or slurm (overrides executor.kind)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", min=1, help="Concurrent local cases (default cores / ranks)."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write the HTML/Markdown report at the end."),
-    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: screening, surface, optimize or verify."),
+    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: screening, surface, optimize, verify (before any refinement round) or refine."),
     allow_shell: bool = typer.Option(
         False, "--allow-shell",
         help="Accept decks with commands that run programs (shell, dump movie, ...): only for templates you trust."),
@@ -63,7 +85,10 @@ def calibrate_cmd(
     Screening (Plackett-Burman, ANOVA, ranking) -> significant factors go on, others
     fixed at mid levels -> optional steepest ascent -> Box-Behnken -> quadratic fits and
     term reduction -> desirability optimisation (all targets together and each alone)
-    -> verification runs -> predicted vs simulated vs measured. Every case and stage is
+    -> verification on fresh seeds with a verdict per target -> while the all-targets
+    optimum fails, refinement rounds ([refine] max_rounds: a local design around it,
+    refitted, re-optimised, re-verified) -> the verdict and each factor's band (the values
+    consistent with the targets). Every case and stage is
     stored in CAMPAIGN.sqlite beside the campaign file; rerunning the same command skips
     what is done and resumes at the first unfinished stage.
 
@@ -85,6 +110,10 @@ def calibrate_cmd(
     if dry_run or "verify" not in result:
         return
     console.print(_verification(result["verify"]))
+    for r in result.get("rounds") or []:
+        console.print(_verification(r["verify"], f"Refinement round {r['round']} ({r['points_fitted']} points "
+                                                 f"fitted on narrowed ranges)"))
+    _print_answer(result)
     if report:
         from orchestrator.report import write_report
 
@@ -105,10 +134,17 @@ def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TO
     table.add_column("stage")
     table.add_column("status")
     done = {s["name"]: s["status"] for s in st["stages"]}
-    for name in STAGES:
+    rounds = sorted((s["name"] for s in st["stages"] if s["name"].startswith(("refine", "verify"))
+                     and s["name"] not in STAGES), key=lambda n: (int(n.lstrip("refinvy") or 0), n))
+    # the refinement rounds as they are stored (refine1, verify1, ...), then the answer
+    for name in (*(n for n in STAGES if n != "refine"), *rounds, "verdict"):
         counts = st["cases"].get(name, {})
         cases = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
-        table.add_row(name, done.get(name, "not started") + (f"  ({cases})" if cases else ""))
+        state = done.get(name, "not started")
+        if name == "verdict" and st.get("verdict"):
+            v = st["verdict"]
+            state += f": {'pass' if v['passed'] else 'fail'} (round {v['round']})"
+        table.add_row(name, state + (f"  ({cases})" if cases else ""))
     console.print(table)
     for f in st.get("failures", []):
         # one line per failure, never wrapped: scripts grep these

@@ -193,10 +193,14 @@ def test_changed_index_settings_reread_the_records_without_rerunning_liggghts(tm
 def test_whole_pipeline_with_shared_seeds_on_real_liggghts(tmp_path):
     """Screening -> surface -> optimise -> verify with common random numbers: 2 packing
     seeds shared by every design point (one fill each), seeds as blocks in the screening,
-    surfaces on point means, each optimum verified on 2 fresh seeds with a verdict."""
+    surfaces on point means, each optimum verified on 2 fresh seeds with a verdict; a
+    velocity tolerance no DEM run meets, so one refinement round runs (local design,
+    refit, re-optimised, verified on its own fresh seeds) and the verdict says fail."""
     factors = {"soil.shear_modulus": (1e9, 2e9), "soil.poisson_ratio": (0.2, 0.4)}
     extra = ('[surface]\ncenter = 2\nmin_factors = 2\nmax_factors = 2\n'
-             '[verify]\nruns = 2\ntolerance_pct = 50.0\n' + EXECUTOR)
+             '[verify]\nruns = 2\ntolerance_pct = { velocity = 0.001, dominant_frequency = 50.0 }\n'
+             '[refine]\nmax_rounds = 1\ncenter = 1\n' + EXECUTOR)
+    tolerance = {"velocity": 0.001, "dominant_frequency": 50.0}
     # the micro bench compressed to a stress: at a fixed ratio some seeds land near jamming
     base = tmp_path / "micro-stress.toml"
     # (and a longer record, so that the two-cycle first-wave gate fits in it)
@@ -233,8 +237,40 @@ def test_whole_pipeline_with_shared_seeds_on_real_liggghts(tmp_path):
         assert r["runs"] == len(usable)
         if r["runs"]:
             assert r["simulated"] == pytest.approx(usable[r["response"]].mean())
-            assert r["verdict"] == ("pass" if r["error_pct"] <= 50.0 else "fail")
+            assert r["verdict"] == ("pass" if r["error_pct"] <= tolerance[r["response"]] else "fail")
         if r["runs"] >= 2:
             assert r["ci_low"] <= r["simulated"] <= r["ci_high"]
     assert sum(r["runs"] for r in rows) > 0
     assert "verdict" in run.stdout
+
+    # the all-targets optimum failed (velocity within 0.001 %): one refinement round
+    with Store(path.with_suffix(".sqlite")) as store:
+        refine = store.stage("refine1")["result"]
+        verify1 = store.stage("verify1")["result"]
+        answer = store.stage("verdict")["result"]
+        refine_runs = store.results_table("refine1")
+        round_seeds = store.meta("verification_criterion_verify1")["seeds"]
+    first = stages["optimize"]["optima"]["all"]["optimum"]["natural"]
+    for f in refine["factors"]:
+        lo, hi = factors[f["name"]]
+        # narrowed to half the coded range (half the natural one), inside the region,
+        # centred on the first optimum unless that is nearer a bound than a quarter range
+        assert f["high"] - f["low"] == pytest.approx((hi - lo) / 2, rel=1e-9)
+        expected = min(max(first[f["name"]], lo + (hi - lo) / 4), hi - (hi - lo) / 4)
+        assert (f["low"] + f["high"]) / 2 == pytest.approx(expected, rel=1e-9)
+        # the new optimum lies in the narrowed ranges
+        assert f["low"] - 1e-9 <= refine["optimum"]["optimum"]["natural"][f["name"]] <= f["high"] + 1e-9
+    # the local design ran on the design's shared seeds (faced CCD, 2 factors: 4 + 4 + 1)
+    assert set(refine_runs["seed"]) == {1, 2} and refine_runs["run"].nunique() == 9
+    # at least the local design's points were fitted (earlier points inside the ranges too)
+    assert refine["points_fitted"] >= 9
+    # its verification: its own fresh seeds (the first ones + 1000), the criterion stored
+    assert round_seeds == [s + 1000 for s in criterion["seeds"]]
+    assert list(verify1["points"]) == ["all, round 1"]
+    assert answer["verdict"]["round"] == 1 and answer["verdict"]["label"] == "all, round 1"
+    assert answer["verdict"]["passed"] is False and [r["key"] for r in answer["rounds"]] == [refine["key"]]
+    # the rounds and the answer are in status and at the end of the command's output
+    status = subprocess.run([*ASDEM, "status", str(path)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert "refine1" in status.stdout and "verify1" in status.stdout and "fail (round 1)" in status.stdout
+    assert "Refinement round 1" in run.stdout and "calibration verdict" in run.stdout
+    assert "parameter bands" in run.stdout

@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from orchestrator.bands import consistent_mask  # noqa: E402
 from orchestrator.desirability import overall_desirability  # noqa: E402
 from orchestrator.plots_signal import PICK_STYLE, _force_scale  # noqa: E402
 
@@ -269,9 +270,11 @@ def response_curves_figure(fit, axes_of: Mapping[str, Axis], response: Axis, hol
 def desirability_maps_figure(fits: Mapping[str, Any], goals: Sequence[Any], axes_of: Mapping[str, Axis],
                              hold: Mapping[str, float], bounds: Mapping[str, Sequence[float]],
                              optimum_natural: Mapping[str, float] | None, title: str, path: str | Path,
-                             n: int = 61) -> Path:
+                             n: int = 61, band: Mapping[str, Any] | None = None) -> Path:
     """Overall desirability over every pair of factors (one panel each), the remaining
-    factor(s) held at ``hold`` (coded, the optimum); the optimum starred."""
+    factor(s) held at ``hold`` (coded, the optimum); the optimum starred. ``band``
+    (``targets``, ``sd``, ``per_point``): each target's line (predicted = target, dashed)
+    and the points consistent with every target's band (hatched, red outline)."""
     f0 = next(iter(fits.values()))
     names = f0.names
     pairs = list(combinations(range(len(names)), 2))
@@ -292,6 +295,18 @@ def desirability_maps_figure(fits: Mapping[str, Any], goals: Sequence[Any], axes
         NY = np.asarray(f0.factors[j].to_natural(Y)) * ax_y.scale
         cs = ax.contourf(NX, NY, D, levels=np.linspace(0, 1, 11), cmap="viridis", vmin=0, vmax=1)
         ax.contour(NX, NY, D, levels=[0.5, 0.8, 0.95], colors="w", linewidths=0.7)
+        if band is not None:
+            for r, t in band["targets"].items():
+                if r in fits:
+                    yhat = fits[r].predict(pts).reshape(X.shape)
+                    if yhat.min() < t < yhat.max():
+                        ax.contour(NX, NY, yhat, levels=[t], colors="k", linestyles="--", linewidths=0.8)
+            mask, _ = consistent_mask(fits, pts, {r: t for r, t in band["targets"].items() if r in fits},
+                                      band.get("sd") or {}, band.get("per_point", 1))
+            inside = mask.reshape(X.shape).astype(float)
+            if inside.any():
+                ax.contourf(NX, NY, inside, levels=[0.5, 1.5], colors="none", hatches=["////"])
+                ax.contour(NX, NY, inside, levels=[0.5], colors=COLORS["optimum"], linewidths=1.2)
         if optimum_natural is not None:
             ax.plot(optimum_natural[x] * ax_x.scale, optimum_natural[y] * ax_y.scale, "*",
                     color=COLORS["optimum"], ms=13, mec="k", clip_on=False, zorder=5)
@@ -303,7 +318,9 @@ def desirability_maps_figure(fits: Mapping[str, Any], goals: Sequence[Any], axes
         ax.set_ylabel(ax_y.label, fontsize=9)
     if cs is not None:
         fig.colorbar(cs, ax=list(axs[0]), label="overall desirability D (-)", shrink=0.9)
-    fig.suptitle(title + ("; red star = optimum" if optimum_natural is not None else ""), fontsize=10)
+    fig.suptitle(title + ("; red star = optimum" if optimum_natural is not None else "")
+                 + ("; dashed: predicted = target; hatched: within every target's band" if band is not None else ""),
+                 fontsize=10)
     return _save(fig, path)
 
 
@@ -322,12 +339,20 @@ def verification_figure(rows: Sequence[Mapping[str, Any]], responses: Mapping[st
         w = 0.27
         for k, key in enumerate(("predicted", "simulated", "measured")):
             vals = [(row[key] if _finite(row.get(key)) else np.nan) * a.scale for row in sub]
-            ax.bar(x + (k - 1) * w, vals, w, color=COLORS[key], label=key)
+            err = None
+            if key == "simulated":
+                # the 95 % CI of the mean of the verification runs (none for one run)
+                lo = [v - row["ci_low"] * a.scale if _finite(row.get("ci_low")) else 0.0 for v, row in zip(vals, sub)]
+                hi = [row["ci_high"] * a.scale - v if _finite(row.get("ci_high")) else 0.0 for v, row in zip(vals, sub)]
+                err = np.array([lo, hi])
+            ax.bar(x + (k - 1) * w, vals, w, color=COLORS[key], label=key + (" (95 % CI)" if err is not None else ""),
+                   yerr=err, capsize=3 if err is not None else 0)
         for xi, row in zip(x, sub):
             e = row.get("error_pct")
             if _finite(e) and _finite(row.get("simulated")):
                 ax.text(xi, row["simulated"] * a.scale, f"{e:.1f} %", ha="center", va="bottom", fontsize=8)
-        ax.set_xticks(x, [("both" if lb == "all" else lb.replace(" alone", "\nalone")) for lb in labels], fontsize=8)
+        ax.set_xticks(x, [("both" if lb == "all" else lb.replace(" alone", "\nalone").replace(", round", "\nround"))
+                          for lb in labels], fontsize=8)
         ax.set_ylabel(a.label)
         ax.set_xlabel("optimised for")
         ax.set_title(f"{a.name} (numbers: error of simulated vs measured)", fontsize=9)

@@ -128,6 +128,17 @@ def test_the_pure_floor_imports_only_the_pure_floor(module):
     assert bad == [], f"{module} imports {bad}"
 
 
+def test_the_report_sections_read_nothing_but_the_snapshot():
+    """The report's sections are pure given the snapshot ``report.read_store`` reads: they
+    reach only the planning modules (no store, no case directory, no process), and ``time``
+    only formats the stored timestamps (``time.localtime(ts)``)."""
+    graph = package_graph()
+    module = "orchestrator.report_sections"
+    assert reach(graph, module) <= set(NO_PROCESS_STORE_OR_CLOCK) | {"orchestrator"}, reach(graph, module)
+    forbidden = tuple(f for f in FORBIDDEN if f != "time") + ("orchestrator.casedir", "shutil", "tempfile")
+    assert sorted(i for i in imports_of(module) if _forbidden(i, forbidden)) == []
+
+
 def test_the_contract_checker_sees_function_level_imports(tmp_path):
     """The checker itself: imports hidden in a function body are found, type-only ones not."""
     probe = tmp_path / "probe.py"

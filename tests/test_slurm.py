@@ -248,7 +248,7 @@ def _fake_clock():
 
 def test_poll_rate_limited_and_falls_back(monkeypatch, tmp_path):
     fake = FakeSlurm(read("squeue_array_after_cancel.txt"), None)
-    monkeypatch.setattr(S, "_run", fake)
+    monkeypatch.setattr(S, "run_command", fake)
     clock, sleep, slept = _fake_clock()
     p = StatusPoller(SlurmSettings(poll_interval_s=5), clock=clock, sleep=sleep)
     sub = Submission("7", {i: tmp_path / f"c{i}" for i in range(6)}, 0.0)
@@ -266,7 +266,7 @@ def test_poll_rate_limited_and_falls_back(monkeypatch, tmp_path):
 def test_poll_uses_sacct_for_tasks_squeue_forgot(monkeypatch, tmp_path):
     sacct = "9_0|COMPLETED|0:0|00:00:03\n9_1|CANCELLED by 0|0:15|00:00:01\n"
     fake = FakeSlurm("", sacct)
-    monkeypatch.setattr(S, "_run", fake)
+    monkeypatch.setattr(S, "run_command", fake)
     p = StatusPoller(SlurmSettings(poll_interval_s=1))
     st = p.poll([Submission("9", {0: tmp_path / "a", 1: tmp_path / "b"}, 0.0)])
     assert st[tmp_path / "a"].category == "done"
@@ -274,7 +274,7 @@ def test_poll_uses_sacct_for_tasks_squeue_forgot(monkeypatch, tmp_path):
 
 
 def test_task_forgotten_by_slurm_is_judged_by_run_json(monkeypatch, tmp_path):
-    monkeypatch.setattr(S, "_run", FakeSlurm("", None))
+    monkeypatch.setattr(S, "run_command", FakeSlurm("", None))
     for name in ("fresh", "stale", "none"):
         (tmp_path / name).mkdir()
     (tmp_path / "fresh" / "run.json").write_text("{}")
@@ -292,7 +292,7 @@ def test_task_forgotten_by_slurm_is_judged_by_run_json(monkeypatch, tmp_path):
 
 def test_poll_latest_submission_wins(monkeypatch, tmp_path):
     fake = FakeSlurm("1_0|CANCELLED|0:01\n2_0|RUNNING|0:01\n", None)
-    monkeypatch.setattr(S, "_run", fake)
+    monkeypatch.setattr(S, "run_command", fake)
     p = StatusPoller(SlurmSettings(poll_interval_s=1))
     st = p.poll([Submission("2", {0: tmp_path / "a"}, 2.0), Submission("1", {0: tmp_path / "a"}, 1.0)])
     assert st[tmp_path / "a"].job_id == "2"

@@ -24,7 +24,7 @@ DOC = REPO / "docs" / "architecture.md"
 PURE_FLOOR = ("orchestrator.config", "orchestrator.geometry", "orchestrator.signals", "orchestrator.indices",
               "orchestrator.design", "orchestrator.analysis", "orchestrator.desirability", "orchestrator.models",
               "orchestrator.errors", "orchestrator.noise", "orchestrator.intervals", "orchestrator.limits",
-              "orchestrator.deckcheck", "orchestrator.slurm_settings")
+              "orchestrator.deckcheck", "orchestrator.slurm_settings", "orchestrator.executors.slurm_parsers")
 #: above the floor, these read (and casedir writes) files, but start nothing, touch no
 #: store and read no clock: the planning of a campaign and the reading of a case
 NO_PROCESS_STORE_OR_CLOCK = PURE_FLOOR + (
@@ -126,6 +126,17 @@ def test_the_pure_floor_imports_only_the_pure_floor(module):
     assert reach(graph, module) <= set(PURE_FLOOR), f"{module} imports {reach(graph, module) - set(PURE_FLOOR)}"
     bad = sorted(i for i in imports_of(module) if _forbidden(i, FORBIDDEN_IN_FLOOR))
     assert bad == [], f"{module} imports {bad}"
+
+
+def test_the_report_sections_read_nothing_but_the_snapshot():
+    """The report's sections are pure given the snapshot ``report.read_store`` reads: they
+    reach only the planning modules (no store, no case directory, no process), and ``time``
+    only formats the stored timestamps (``time.localtime(ts)``)."""
+    graph = package_graph()
+    module = "orchestrator.report_sections"
+    assert reach(graph, module) <= set(NO_PROCESS_STORE_OR_CLOCK) | {"orchestrator"}, reach(graph, module)
+    forbidden = tuple(f for f in FORBIDDEN if f != "time") + ("orchestrator.casedir", "shutil", "tempfile")
+    assert sorted(i for i in imports_of(module) if _forbidden(i, forbidden)) == []
 
 
 def test_the_contract_checker_sees_function_level_imports(tmp_path):

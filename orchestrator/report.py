@@ -202,15 +202,22 @@ def make_figures(snap: Snapshot, fig_dir: Path) -> dict[str, Any]:
                 goals = [desirability.Goal(r, "target", target=targets[r]) for r in rs]
                 name = "contours_" + re.sub(r"[^A-Za-z0-9]+", "_", label) + ".png"
                 what = "both indices together" if label == "all" else f"{rax[rs[0]].name} alone"
+                # the targets' bands (as the optimize stage computed them) on the maps
+                band = {"targets": {r: targets[r] for r in rs}, "sd": campaign.get("response_sd") or {},
+                        "per_point": (stage_result(snap, "surface") or {}).get("per_point", 1)}
                 pr.desirability_maps_figure({r: fits[r] for r in rs}, goals, fax, o["optimum"]["coded"],
                                             o.get("bounds_coded") or bounds, o["optimum"]["natural"],
                                             f"Desirability for {what} (D at optimum = {o['desirability']:.3f})",
-                                            fig_dir / name)
-                out["contours"].append({"caption": f"Desirability contour maps: {what}", "file": name})
+                                            fig_dir / name, band=band)
+                out["contours"].append({"caption": f"Desirability contour maps: {what}; hatched: the parameter "
+                                                   "points whose predictions lie within every target's band",
+                                        "file": name})
     ver = stage_result(snap, "verify")
     if ver is not None and ver.get("table"):
         name = "verification.png"
-        pr.verification_figure(ver["table"], rax, fig_dir / name)
+        rounds = (stage_result(snap, "verdict") or {}).get("rounds") or []
+        rows = [*ver["table"], *(row for r in rounds for row in r["verify"]["table"])]
+        pr.verification_figure(rows, rax, fig_dir / name)
         out["verify"].append({"caption": "Verification: predicted, simulated and measured indices", "file": name})
     return out
 

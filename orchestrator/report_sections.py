@@ -54,7 +54,8 @@ PARAM_UNITS = {
 BENCH_SECTIONS = ("box", "particles", "soil", "steel", "pzt", "contacts", "protocol", "excitation", "receiver",
                   "indices")
 STAGE_TITLES = {"screening": "screening", "steepest_ascent": "steepest ascent", "surface": "response surface",
-                "verify": "verification"}
+                "verify": "verification", **{f"refine{k}": f"refinement round {k}" for k in range(1, 11)},
+                **{f"verify{k}": f"verification, round {k}" for k in range(1, 11)}}
 
 
 def fmt(v: Any, digits: int = 6) -> str:
@@ -396,10 +397,9 @@ def optimize_section(snap: Snapshot) -> dict[str, Any] | None:
     return {"optima": optima, "alternatives": alternatives, "bounds": bounds, "result": res}
 
 
-def verify_section(snap: Snapshot) -> dict[str, Any] | None:
-    res = stage_result(snap, "verify")
-    if res is None:
-        return None
+def verification_rows_table(res: Mapping[str, Any], title: str) -> Table:
+    """A verification stage's table: predicted, model PI, simulated mean and CI, measured,
+    error, tolerance, verdict, per optimum and response."""
     rows = []
     span = lambda lo, hi: "" if lo is None or hi is None else f"{fmt(lo)} .. {fmt(hi)}"  # noqa: E731
     for row in res["table"]:
@@ -410,7 +410,7 @@ def verify_section(snap: Snapshot) -> dict[str, Any] | None:
                      fmt(row.get("error_pct"), 3), fmt(row.get("tolerance_pct")), row.get("verdict") or "", inside,
                      fmt(row.get("predicted_error_pct"), 3)])
     crit = res.get("criterion") or {}
-    table = Table("Verification: predicted vs simulated vs measured",
+    return Table(title,
                   ["optimised for", "index", "predicted", "model prediction interval (mean of the runs)",
                    "simulated (mean)", "95 % CI of the mean", "measured", "error simulated (%)", "tolerance (%)",
                    "verdict", "target inside CI", "error predicted (%)"], rows,
@@ -418,11 +418,101 @@ def verify_section(snap: Snapshot) -> dict[str, Any] | None:
                   note=f"simulated = mean of the runs at {len(crit.get('seeds') or [])} fresh packing seeds "
                        f"{crit.get('seeds', '')}; error = |value - measured| / measured x 100 %; the verdict "
                        "(pass when the error is within the tolerance) was fixed in the store before the runs.")
+
+
+def verify_section(snap: Snapshot) -> dict[str, Any] | None:
+    res = stage_result(snap, "verify")
+    if res is None:
+        return None
+    table = verification_rows_table(res, "Verification: predicted vs simulated vs measured")
     campaign = snap.meta.get("campaign", {})
     first = next(iter(res.get("points", {}).values()), {})
     runs = design_table(snap, "verify", list(first), list(campaign.get("responses") or {}),
                         "Verification runs (one per optimum, in the order of the optima above)")
     return {"table": table, "runs": runs, "result": res}
+
+
+def answer(snap: Snapshot) -> dict[str, Any] | None:
+    """The stored answer: the final all-targets optimum, its verification rows and the
+    rounds that led to it (the ``verdict`` stage), or, from a store written before
+    refinement rounds existed, the first verification's all-targets rows."""
+    res = stage_result(snap, "verdict")
+    if res is not None:
+        return res
+    ver, opt = stage_result(snap, "verify"), stage_result(snap, "optimize")
+    if ver is None or opt is None or "all" not in opt["optima"]:
+        return None
+    rows = [r for r in ver["table"] if r["optimum"] == "all"]
+    return {"rounds": [], "verdict": {"round": 0, "label": "all", "parameters": opt["optima"]["all"]["optimum"]["natural"],
+                                      "rows": rows, "passed": bool(rows) and all(r.get("verdict") == "pass" for r in rows)}}
+
+
+def bands_table(bands: Mapping[str, Any], campaign: Mapping[str, Any], title: str) -> Table:
+    """Each factor's band: the values at which the surfaces predict every target within
+    its band, against the searched range."""
+    rows, marks = [], []
+    for b in bands["factors"]:
+        if b["band_low"] is None:
+            band, verdict = "none", "no consistent parameter set"
+        else:
+            band = f"{fmt(b['band_low'], 4)} .. {fmt(b['band_high'], 4)}"
+            verdict = "not identified (the band spans the range)" if b["unidentified"] else "identified"
+        rows.append([factor_heading(b["name"], campaign), band, f"{fmt(b['low'], 4)} .. {fmt(b['high'], 4)}", verdict])
+        marks.append("flag" if b["unidentified"] or b["band_low"] is None else "ok")
+    sd = ", ".join(f"{response_heading(r)} {fmt(v, 4)}" for r, v in bands.get("sd", {}).items())
+    half = ", ".join(f"{response_heading(r)} {fmt(lo, 3)} .. {fmt(hi, 3)}" for r, (lo, hi) in
+                     bands.get("half_width", {}).items())
+    return Table(title, ["factor", "band (consistent values)", "searched range", "identified by the targets"], rows,
+                 marks=marks,
+                 note=f"band of a response = target +- max(measured SD, the model's SE of one new run there); "
+                      f"measured SD: {sd or 'none given'}; half widths met: {half}. {bands['consistent_points']} of "
+                      f"{bands['grid_points']} grid points of the searched region are consistent with every target.")
+
+
+def answer_section(snap: Snapshot) -> dict[str, Any] | None:
+    """The top of the report: the verdict of the final all-targets optimum (with the
+    round it came from), its parameters, and how well the targets pin each factor down."""
+    res = answer(snap)
+    if res is None:
+        return None
+    v = res["verdict"]
+    campaign = snap.meta.get("campaign", {})
+    rows = [[response_heading(r["response"]), fmt(r.get("simulated")),
+             "" if r.get("ci_low") is None else f"{fmt(r['ci_low'])} .. {fmt(r['ci_high'])}", fmt(r.get("measured")),
+             fmt(r.get("error_pct"), 3), fmt(r.get("tolerance_pct")), r.get("verdict") or "",
+             {True: "yes", False: "no"}.get(r.get("target_in_ci"), "")] for r in v["rows"]]
+    where = "the first verification" if v["round"] == 0 else f"refinement round {v['round']}"
+    verdict = Table(f"Verdict: {'PASS' if v['passed'] else 'FAIL'} ({where}, optimum for every target together)",
+                    ["index", "simulated (mean)", "95 % CI of the mean", "measured", "error (%)", "tolerance (%)",
+                     "verdict", "target inside CI"], rows,
+                    marks=["ok" if r.get("verdict") == "pass" else "bad" for r in v["rows"]])
+    params = Table("Calibrated parameters", ["factor", "value"],
+                   [[factor_heading(n, campaign), fmt(x, 5)] for n, x in v["parameters"].items()])
+    opt = stage_result(snap, "optimize") or {}
+    bands = opt.get("bands")
+    return {"passed": v["passed"], "round": v["round"], "verdict": verdict, "parameters": params,
+            "bands": bands_table(bands, campaign, "Parameter bands (response surfaces over the searched region)")
+            if bands else None}
+
+
+def rounds_section(snap: Snapshot) -> list[dict[str, Any]]:
+    """Each refinement round: its narrowed ranges, the points fitted, the new optimum and
+    its verification."""
+    res = answer(snap) or {}
+    campaign = snap.meta.get("campaign", {})
+    out = []
+    for r in res.get("rounds") or []:
+        ranges = Table(f"Round {r['round']}: narrowed ranges ({r['design'].get('kind', '')}, "
+                       f"{r['points_fitted']} design points inside them fitted)",
+                       ["factor", "low", "high", "new optimum"],
+                       [[factor_heading(f["name"], campaign), fmt(f["low"], 5), fmt(f["high"], 5),
+                         fmt(r["optimum"]["optimum"]["natural"][f["name"]], 5)] for f in r["factors"]])
+        fits = Table(f"Round {r['round']}: local fits", ["index", "model", "terms", "R2", "std. dev.", "equation (natural)"],
+                     [[response_heading(k), m["model"], str(m["terms"]), fmt(m["r2"], 4), fmt(m["std_dev"], 4),
+                       m["equation_natural"]] for k, m in r["fits"].items()])
+        out.append({"round": r["round"], "ranges": ranges, "fits": fits,
+                    "verify": verification_rows_table(r["verify"], f"Round {r['round']}: verification")})
+    return out
 
 
 def failures_section(snap: Snapshot) -> Table:
@@ -493,7 +583,9 @@ def _is_centre(snap: Snapshot, case_id: str) -> bool:
 def stages_section(snap: Snapshot) -> Table:
     """Each stage's status, its cases by status and when it finished (local time)."""
     rows = []
-    for name in ("screening", "steepest_ascent", "surface", "optimize", "verify"):
+    res = answer(snap) or {}
+    rounds = [n for r in res.get("rounds") or [] for n in (f"refine{r['round']}", f"verify{r['round']}")]
+    for name in ("screening", "steepest_ascent", "surface", "optimize", "verify", *rounds):
         s = snap.stages.get(name)
         t = snap.tables.get(name)
         counts = t["status"].value_counts().to_dict() if t is not None else {}
@@ -508,12 +600,14 @@ def stages_section(snap: Snapshot) -> Table:
 #: A section returns a ``Table``, a dict of tables and text, or None when its stage has
 #: not finished (the templates then say so).
 SECTIONS: list[tuple[str, Callable[[Snapshot], Any]]] = [
+    ("answer", answer_section),
     ("bench", bench_section),
     ("stages", stages_section),
     ("screening", screening_section),
     ("surface", surface_section),
     ("optimize", optimize_section),
     ("verify", verify_section),
+    ("rounds", rounds_section),
     ("failures", failures_section),
 ]
 

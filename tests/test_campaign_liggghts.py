@@ -225,8 +225,9 @@ def test_whole_pipeline_with_shared_seeds_on_real_liggghts(tmp_path):
     # surfaces on the means of each point's 2 seeds
     assert stages["surface"]["per_point"] == 2
     # one fill per seed: the 2 design seeds, the 2 of the second centre point, 2 fresh ones
+    # for the verification and 2 for the refinement round's (the local design reuses 1, 2)
     packings = [d for d in (path.parent / "t.runs" / "packings").iterdir() if d.is_dir()]
-    assert len(packings) == 6
+    assert len(packings) == 8
     # verification: fresh seeds (none of the design's), verdicts fixed beforehand
     assert criterion["seeds"] == stages["verify"]["criterion"]["seeds"]
     assert set(verify["seed"]) == set(criterion["seeds"]) and not set(criterion["seeds"]) & {1, 2, 1001, 1002}

@@ -247,3 +247,88 @@ def test_every_dimensional_case_field_has_a_unit_in_the_bench_table():
     missing = [f"{model.__name__}.{name}" for model in sections for name in model.model_fields
                if dimensional.search(name) and name not in PARAM_UNITS]
     assert missing == []
+
+
+# --- the answer at the top: verdict, parameters, bands ----------------------------------------
+
+
+def _html_tables(html: str) -> list[list[dict[str, str]]]:
+    """Every <table> of the page as rows of {column header: cell text} (html.parser)."""
+    from html.parser import HTMLParser
+
+    class Tables(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.tables, self.row, self.cell = [], None, None
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "table":
+                self.tables.append({"head": [], "rows": []})
+            elif tag == "tr":
+                self.row = []
+            elif tag in ("td", "th"):
+                self.cell = ""
+
+        def handle_endtag(self, tag):
+            if tag in ("td", "th") and self.cell is not None:
+                self.row.append((tag, self.cell.strip()))
+                self.cell = None
+            elif tag == "tr" and self.row is not None:
+                t = self.tables[-1]
+                if all(kind == "th" for kind, _ in self.row):
+                    t["head"] = [text for _, text in self.row]
+                else:
+                    t["rows"].append([text for _, text in self.row])
+                self.row = None
+
+        def handle_data(self, data):
+            if self.cell is not None:
+                self.cell += data
+
+    parser = Tables()
+    parser.feed(html)
+    return [[dict(zip(t["head"], r)) for r in t["rows"]] for t in parser.tables]
+
+
+def test_answer_verdict_and_bands_open_the_report(tmp_path):
+    """The bands the optimize stage now stores (computed here from the stored surface
+    with a measured velocity SD), and the verdict of the optimum for every target,
+    are the first tables of the report, cell by cell."""
+    from orchestrator import bands
+    from orchestrator.calibrate import surface_models
+    from orchestrator.design import Factor
+    from orchestrator.store import Store
+
+    path = _copy_store(tmp_path)
+    with Store(path) as store:
+        opt = store.stage("optimize")
+        surface = store.stage("surface")["result"]
+        campaign = store.meta("campaign")["campaign"]
+        t = store.results_table("surface")
+        responses = list(campaign["responses"])
+        t = t[(t["status"] == "ok") & t[responses].notna().all(axis=1)].reset_index(drop=True)
+        models = surface_models(t, surface, campaign)
+        factors = [Factor(f["name"], f["low"], f["high"]) for f in surface["factors"]]
+        bounds = [tuple(opt["result"]["bounds_coded"][f.name]) for f in factors]
+        b = bands.parameter_bands(models, factors, bounds, campaign["responses"], {"velocity": 20.0},
+                                  surface.get("per_point", 1))
+        store.save_stage("optimize", opt["inputs_hash"], "done", {**opt["result"], "bands": b})
+    paths = write_report(path, tmp_path / "out")
+    html = paths["html"].read_text()
+    assert html.index("Verdict:") < html.index('id="bench"') and html.index("Parameter bands") < html.index('id="bench"')
+    tables = _html_tables(html)
+    verdict, params, band = tables[0], tables[1], tables[2]
+    rows = [r for r in _stage("verify")["table"] if r["optimum"] == "all"]
+    assert len(verdict) == len(rows)
+    for cell, row in zip(verdict, rows):
+        assert cell["simulated (mean)"] == fmt(row["simulated"])
+        assert cell["verdict"] == (row.get("verdict") or "")
+    natural = _stage("optimize")["optima"]["all"]["optimum"]["natural"]
+    assert [c["value"] for c in params] == [fmt(v, 5) for v in natural.values()]
+    assert len(band) == len(b["factors"])
+    for cell, fb in zip(band, b["factors"]):
+        expect = "none" if fb["band_low"] is None else f"{fmt(fb['band_low'], 4)} .. {fmt(fb['band_high'], 4)}"
+        assert cell["band (consistent values)"] == expect
+        assert ("not identified" in cell["identified by the targets"]) == fb["unidentified"]
+    # the desirability maps of the optimum for every target carry the band
+    assert "hatched" in html

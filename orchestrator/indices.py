@@ -56,8 +56,10 @@ frequency_resolution   50.0            Hz, bin spacing after zero padding
 spectrum_min_ratio     0.05            search band low edge / drive frequency
 spectrum_max_ratio     5.0             search band high edge / drive frequency
 max_velocity           3000.0          m/s; faster is flagged ``implausible_velocity``
-max_picker_spread      0.2             (max - min) / median of the onset picks
-                                       (not first_extremum); above: flag
+max_picker_spread      0.4             (max - min) / median of the onset picks
+                                       (not first_extremum); above: flag (the
+                                       precursor-vs-main-lobe gap of the demo's
+                                       records is 22-36 %: docs/indices.md)
 min_snr                10.0            A1 / noise below this: flag ``low_snr``
 min_gate_samples       8               fewer gate samples: flag ``gate_short``
 baseline               ``"mean"``      ``"mean"`` or ``"linear"`` (used by signals.py)
@@ -127,7 +129,7 @@ class IndexSettings:
     spectrum_min_ratio: float = 0.05
     spectrum_max_ratio: float = 5.0
     max_velocity: float = 3000.0
-    max_picker_spread: float = 0.2
+    max_picker_spread: float = 0.4
     min_snr: float = 10.0
     min_gate_samples: int = 8
     baseline: str = "mean"
@@ -676,7 +678,8 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
         lo, hi = min(onsets, key=onsets.get), max(onsets, key=onsets.get)
         flags["pickers_disagree"] = (
             f"onset picker spread {spread:.1%} > {settings.max_picker_spread:.0%} of the median arrival"
-            f" ({lo} earliest, {hi} latest): velocity depends on the picker")
+            f" ({lo} earliest, {hi} latest): more than a precursor and the main lobe explain;"
+            " look at the record")
     snr = fw.amplitude / noise if noise > 0 else math.inf
     if snr < settings.min_snr:
         flags["low_snr"] = f"signal-to-noise ratio {snr:.3g} < {settings.min_snr:g}"

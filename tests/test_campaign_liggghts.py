@@ -1,5 +1,6 @@
 """Campaigns on the real LIGGGHTS (the micro bench, a few seconds per case): a resume loop
-under SIGKILL, and injected failures recorded with their reasons while the others finish."""
+under SIGKILL, the whole pipeline killed in each stage and resumed, and injected failures
+recorded with their reasons while the others finish."""
 
 from __future__ import annotations
 
@@ -7,9 +8,11 @@ import os
 import random
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
+from contextlib import closing
 from pathlib import Path
 
 import pandas as pd
@@ -238,3 +241,117 @@ def test_whole_pipeline_with_shared_seeds_on_real_liggghts(tmp_path):
             assert r["ci_low"] <= r["simulated"] <= r["ci_high"]
     assert sum(r["runs"] for r in rows) > 0
     assert "verdict" in run.stdout
+
+
+# --- the whole pipeline killed in each stage ---------------------------------------------------
+
+PIPELINE_FACTORS = {"soil.shear_modulus": (1e9, 2e9), "soil.poisson_ratio": (0.2, 0.4)}
+PIPELINE_EXTRA = ('[surface]\ncenter = 2\nmin_factors = 2\nmax_factors = 2\n'
+                  '[verify]\nruns = 1\ntolerance_pct = 50.0\n' + EXECUTOR)
+
+
+def pipeline_campaign(tmp: Path) -> Path:
+    path = campaign(tmp, PIPELINE_FACTORS, PIPELINE_EXTRA)
+    # one shared fill for the design seed, one for the verification seed
+    path.write_text('reuse_packings = "fill"\npacking_soil = []\n' + path.read_text())
+    return path
+
+
+def _ro(path: Path) -> sqlite3.Connection:
+    """The store read-only (the pipeline writing beside it is never disturbed)."""
+    return sqlite3.connect(f"file:{path.with_suffix('.sqlite')}?mode=ro", uri=True, timeout=10)
+
+
+def _finished(path: Path, stage: str) -> set[str]:
+    """Case ids of ``stage``'s design points that have a result."""
+    if not path.with_suffix(".sqlite").exists():
+        return set()
+    with closing(_ro(path)) as c:
+        try:
+            rows = c.execute("SELECT d.case_id FROM design_points d JOIN results r ON r.case_id = d.case_id "
+                             "WHERE d.stage = ?", (stage,)).fetchall()
+        except sqlite3.OperationalError:  # the schema is not written yet
+            return set()
+    return {r[0] for r in rows}
+
+
+def _stage_status(path: Path, stage: str) -> str | None:
+    with closing(_ro(path)) as c:
+        row = c.execute("SELECT status FROM stages WHERE name = ?", (stage,)).fetchone()
+    return row[0] if row else None
+
+
+def _results(path: Path) -> dict[str, tuple]:
+    """case id -> (finished_at, attempts, status): what a rerun of the case would change."""
+    with closing(_ro(path)) as c:
+        return {r[0]: tuple(r[1:]) for r in c.execute("SELECT case_id, finished_at, attempts, status FROM results")}
+
+
+def _done_stages(path: Path) -> dict[str, float]:
+    """name -> finished_at of the stages done."""
+    with closing(_ro(path)) as c:
+        return dict(c.execute("SELECT name, finished_at FROM stages WHERE status = 'done'").fetchall())
+
+
+def _tables_and_stages(path: Path) -> tuple[pd.DataFrame, dict]:
+    with Store(path.with_suffix(".sqlite")) as store:
+        t = store.results_table()
+        stages = {s["name"]: store.stage(s["name"])["result"] for s in store.stages()}
+    cols = ["stage", "run", "replicate", "case_id", "status", "velocity", "dominant_frequency", "plate_stress"]
+    return t[cols].sort_values(["stage", "run", "replicate"]).reset_index(drop=True), stages
+
+
+def test_whole_pipeline_killed_in_each_stage_resumes_to_the_uninterrupted_result(tmp_path):
+    """SIGKILL ``asdem calibrate`` once in the screening, once in the surface and once in
+    the verification (each time after a first case of that stage finished, with the next
+    one in flight), resume each time: no finished case or stage is run again, and the final
+    tables and stage results equal those of an uninterrupted run."""
+    argv = ["calibrate", "--no-report", "--drop-failed"]
+    reference = pipeline_campaign(tmp_path / "a")
+    done = subprocess.run([*ASDEM, argv[0], str(reference), *argv[1:]], cwd=REPO, capture_output=True,
+                          text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    expected_table, expected_stages = _tables_and_stages(reference)
+    assert set(expected_stages) == {"screening", "surface", "optimize", "verify"}
+
+    path = pipeline_campaign(tmp_path / "b")
+    before_kill: list[dict[str, tuple]] = []
+    stages_before_kill: list[dict[str, float]] = []
+    for stage in ("screening", "surface", "verify"):
+        # the surface design reuses the screening's points: wait for a result of its own
+        already = _finished(path, stage)
+        proc = subprocess.Popen([*ASDEM, argv[0], str(path), *argv[1:]], cwd=REPO,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 600
+        while not (_finished(path, stage) - already):
+            assert proc.poll() is None, f"calibrate ended before a {stage} case finished: {proc.stderr.read()}"
+            assert time.monotonic() < deadline, f"no {stage} case finished in time"
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
+        assert proc.returncode == -signal.SIGKILL
+        assert _stage_status(path, stage) != "done", f"the {stage} stage finished before the kill"
+        before_kill.append(_results(path))
+        stages_before_kill.append(_done_stages(path))
+
+    final = subprocess.run([*ASDEM, argv[0], str(path), *argv[1:]], cwd=REPO, capture_output=True,
+                           text=True, timeout=900)
+    assert final.returncode == 0, final.stderr
+    after = _results(path)
+    # nothing finished before a kill ran again: same finish time, one attempt each
+    for snapshot in before_kill:
+        assert snapshot, "no case had finished at a kill"
+        assert {cid: after[cid] for cid in snapshot} == snapshot
+    with closing(_ro(path)) as c:
+        per_case = dict(c.execute("SELECT case_id, COUNT(*) FROM attempts GROUP BY case_id").fetchall())
+    assert set(per_case.values()) == {1}, per_case
+    assert set(per_case) == set(after) == set(expected_table["case_id"])
+    # a stage done before a kill was not computed again
+    assert [set(d) for d in stages_before_kill] == [set(), {"screening"}, {"screening", "surface", "optimize"}]
+    done_after = _done_stages(path)
+    for snapshot in stages_before_kill:
+        assert {name: done_after[name] for name in snapshot} == snapshot
+    got_table, got_stages = _tables_and_stages(path)
+    pd.testing.assert_frame_equal(got_table, expected_table)
+    assert got_stages == expected_stages

@@ -21,12 +21,14 @@ import re
 import shutil
 import sqlite3
 import subprocess
+from html.parser import HTMLParser
 from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
+import orchestrator
 from orchestrator.report import fmt, fmt_p, write_report
 
 DATA = Path(__file__).parent / "data" / "campaign"
@@ -60,6 +62,112 @@ def _responses() -> list[str]:
     with _db() as c:
         meta = json.loads(c.execute("SELECT value FROM meta WHERE key = 'campaign'").fetchone()[0])
     return list(meta["campaign"]["responses"])
+
+
+# --- the report's tables, parsed ---------------------------------------------------------------
+
+#: the report's column headings and table titles of the two responses, written out here
+HEADING = {"velocity": "wave velocity c (m/s)", "dominant_frequency": "dominant frequency f (Hz)"}
+
+
+class _Tables(HTMLParser):
+    """Every ``<figure class="table">`` of the page: title -> rows as {column: cell text}."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tables: dict[str, list[dict[str, str]]] = {}
+        self._title: str | None = None
+        self._cols: list[str] = []
+        self._row: list[str] | None = None
+        self._text: list[str] | None = None
+        self._in_caption = False
+
+    def handle_starttag(self, tag, attrs):
+        cls = dict(attrs).get("class") or ""
+        if tag == "figure" and "table" in cls.split():
+            self._title, self._cols = "", []
+        elif self._title is not None:
+            if tag == "figcaption":
+                self._in_caption = True
+            elif tag == "tr":
+                self._row = []
+            elif tag in ("th", "td"):
+                self._text = []
+
+    def handle_data(self, data):
+        if self._in_caption:
+            self._title += data
+        elif self._text is not None:
+            self._text.append(data)
+
+    def handle_endtag(self, tag):
+        if self._title is None:
+            return
+        if tag == "figcaption":
+            self._in_caption = False
+            assert self._title not in self.tables, f"two tables titled {self._title!r}"
+            self.tables[self._title] = []
+        elif tag == "th":
+            self._cols.append("".join(self._text))
+            self._text = None
+        elif tag == "td":
+            self._row.append("".join(self._text))
+            self._text = None
+        elif tag == "tr" and self._row:
+            assert len(self._row) == len(self._cols), (self._title, self._row)
+            self.tables[self._title].append(dict(zip(self._cols, self._row)))
+            self._row = None
+        elif tag == "figure":
+            self._title = None
+
+
+def html_tables(html: str) -> dict[str, list[dict[str, str]]]:
+    parser = _Tables()
+    parser.feed(html)
+    return parser.tables
+
+
+def md_tables(md: str) -> dict[str, list[dict[str, str]]]:
+    """The Markdown tables (``**title**`` then a pipe table): title -> rows as {column: cell}."""
+    out: dict[str, list[dict[str, str]]] = {}
+    lines = md.splitlines()
+    cells = lambda line: [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]  # noqa: E731
+    for i, line in enumerate(lines):
+        m = re.fullmatch(r"\*\*(.+)\*\*", line.strip())
+        if not m:
+            continue
+        j = i + 1
+        while j < len(lines) and not lines[j].startswith("|"):
+            j += 1
+        cols, rows = cells(lines[j]), []
+        assert set(lines[j + 1].replace("|", "")) <= {"-"}, lines[j + 1]
+        for row in lines[j + 2:]:
+            if not row.startswith("|"):
+                if row.strip():
+                    break
+                continue
+            rows.append(dict(zip(cols, cells(row), strict=True)))
+        out[m.group(1)] = rows
+    return out
+
+
+def the_row(rows: list[dict[str, str]], **match: str) -> dict[str, str]:
+    """The one row whose named cells hold the given texts."""
+    found = [r for r in rows if all(r.get(k) == v for k, v in match.items())]
+    assert len(found) == 1, (match, len(found))
+    return found[0]
+
+
+def test_the_table_parsers_read_cells_by_row_and_column():
+    """The parsers themselves, on a hand-written table: a number elsewhere on the page or
+    in another column does not count."""
+    page = ('<p>42</p><figure class="table"><figcaption>T</figcaption><table><thead><tr><th>case</th><th>v</th>'
+            '</tr></thead><tbody><tr class=""><td>a</td><td>1.5</td></tr><tr><td>b</td><td>42</td></tr></tbody>'
+            '</table></figure>')
+    assert html_tables(page) == {"T": [{"case": "a", "v": "1.5"}, {"case": "b", "v": "42"}]}
+    assert the_row(html_tables(page)["T"], case="a")["v"] == "1.5"
+    md = "**T**\n\n| case | v | \n|---|---|\n| a \\| x | 1.5 | \n| b | 42 | \n\n_note_\n"
+    assert md_tables(md) == {"T": [{"case": "a | x", "v": "1.5"}, {"case": "b", "v": "42"}]}
 
 
 # --- figures ---------------------------------------------------------------------------------
@@ -99,61 +207,95 @@ def test_html_links_only_existing_figures(report):
 # --- tables hold the stored numbers ---------------------------------------------------------------
 
 
+DESIGN_TABLES = {"screening": "Screening design with the simulated indices",
+                 "surface": "Response-surface design with results",
+                 "verify": "Verification runs (one per optimum, in the order of the optima above)"}
+
+
 def test_design_tables_hold_the_stored_indices(report):
-    html = report["html"].read_text()
+    tables = html_tables(report["html"].read_text())
     with _db() as c:
-        rows = c.execute("SELECT d.stage, d.case_id, r.velocity, r.dominant_frequency, r.plate_stress FROM design_points d "
-                         "JOIN results r USING (case_id)").fetchall()
+        rows = c.execute("SELECT d.stage, d.run, d.case_id, r.velocity, r.dominant_frequency, r.plate_stress "
+                         "FROM design_points d JOIN results r USING (case_id)").fetchall()
     assert len(rows) >= 27
-    for stage, case_id, v, f, stress in rows:
-        assert case_id in html
-        for x in (v, f, stress):
-            assert fmt(x) in html, (stage, case_id, x)
+    for stage, run, case_id, v, f, stress in rows:
+        row = the_row(tables[DESIGN_TABLES[stage]], case=case_id, run=str(run))
+        assert row[HEADING["velocity"]] == fmt(v), (stage, case_id)
+        assert row[HEADING["dominant_frequency"]] == fmt(f), (stage, case_id)
+        assert row["plate stress (Pa)"] == fmt(stress), (stage, case_id)
 
 
 def test_anova_fit_and_equations_hold_the_stored_stage_results(report):
     html = report["html"].read_text()
+    tables = html_tables(html)
     screening, surface = _stage("screening"), _stage("surface")
     for r, a in screening["anova"].items():
-        for name, pct in a["contribution_pct"].items():
-            assert fmt(pct, 3) in html, (r, name)
-        for row in a["anova"]:
-            assert fmt(row["ss"]) in html
-    for n in screening["kept"]:
-        assert n in html
+        shown = tables[f"Screening ANOVA (main effects): {HEADING[r]}"]
+        assert len(shown) == len(a["anova"])
+        for cells, row in zip(shown, a["anova"]):  # the stored order
+            assert cells["sum of squares"] == fmt(row["ss"]) and cells["df"] == str(row["df"]), (r, row["source"])
+            if row["source"] in a["contribution_pct"]:
+                assert cells["contribution (%)"] == fmt(a["contribution_pct"][row["source"]], 3), (r, row["source"])
+    with _db() as c:
+        factors = [f["name"] for f in json.loads(c.execute(
+            "SELECT value FROM meta WHERE key = 'campaign'").fetchone()[0])["campaign"]["factors"]]
+    ranking = tables["Contribution ranking and factors kept"]
+    assert len(ranking) == len(factors)
+    for name, cells in zip(factors, ranking):  # the campaign's order
+        assert (cells["decision"] == "kept") == (name in screening["kept"]), name
     for r, entry in surface["fits"].items():
         full = entry["full"]
-        for key in ("r2", "adj_r2", "pred_r2"):
-            assert fmt(full[key]) in html, (r, key)
+        stats = the_row(tables[f"Fit statistics: {HEADING[r]}"], model="full quadratic")
+        for key, column in (("r2", "R2"), ("adj_r2", "adjusted R2"), ("pred_r2", "predicted R2")):
+            assert stats[column] == fmt(full[key]), (r, key)
         lof = next(row for row in full["anova"] if row["source"] == "Lack of Fit")
-        assert fmt(lof["f"], 4) in html and fmt_p(lof["p"]) in html
+        lof_cells = the_row(tables[f"ANOVA, full model: {HEADING[r]}"], source="Lack of Fit")
+        assert lof_cells["F"] == fmt(lof["f"]) and lof_cells["p"] == fmt_p(lof["p"])
+        section = html[html.index(f"<h3>{HEADING[r]}</h3>", html.index('id="surface"')):]
+        assert f"lack of fit F = {fmt(lof['f'], 4)}, p = {fmt_p(lof['p'])}" in section.split("<h3>", 2)[1]
         for key in ("equation_coded", "equation_natural", "reduced_equation_coded", "reduced_equation_natural"):
             if entry.get(key):
-                assert entry[key] in html, (r, key)
+                assert f'<code class="eq">{entry[key]}</code>' in html, (r, key)
 
 
 def test_optimum_and_verification_hold_the_stored_numbers(report):
-    html, md = report["html"].read_text(), report["markdown"].read_text()
+    html = html_tables(report["html"].read_text())
+    md = md_tables(report["markdown"].read_text())
     optimize, verify = _stage("optimize"), _stage("verify")
+    title = "Optima (Derringer-Suich desirability, goal = measured target)"
     for label, o in optimize["optima"].items():
-        assert fmt(o["desirability"], 4) in html
-        for v in o["optimum"]["natural"].values():
-            assert fmt(v) in html and fmt(v) in md
-    for row in verify["table"]:
-        for key in ("predicted", "simulated", "measured"):
-            assert fmt(row[key]) in html and fmt(row[key]) in md, (row["optimum"], key)
-        assert fmt(row["error_pct"], 3) in html and fmt(row["error_pct"], 3) in md
+        for tables in (html, md):
+            row = the_row(tables[title], **{"optimised for": label})
+            assert row["D"] == fmt(o["desirability"], 4)
+            factor_cells = list(row.values())[2:2 + len(o["optimum"]["natural"])]  # after "optimised for", "D"
+            assert factor_cells == [fmt(v) for v in o["optimum"]["natural"].values()], label
+            for r, v in o["predicted"].items():
+                assert row[f"predicted {HEADING[r]}"] == fmt(v), (label, r)
+    title = "Verification: predicted vs simulated vs measured"
+    for tables in (html, md):
+        assert len(tables[title]) == len(verify["table"])
+        for cells, row in zip(tables[title], verify["table"]):  # the stored order
+            assert (cells["optimised for"], cells["index"]) == (row["optimum"], HEADING[row["response"]])
+            assert cells["predicted"] == fmt(row["predicted"])
+            assert cells["simulated (mean)"] == fmt(row["simulated"])
+            assert cells["measured"] == fmt(row["measured"])
+            assert cells["error simulated (%)"] == fmt(row["error_pct"], 3)
 
 
 def test_bench_shows_versions_hash_and_confining_stress(report):
-    html = report["html"].read_text()
+    tables = html_tables(report["html"].read_text())
     with _db() as c:
         stresses = [s for (s,) in c.execute("SELECT plate_stress FROM results WHERE status = 'ok'")]
         version = json.loads(c.execute("SELECT value FROM meta WHERE key = 'liggghts_version'").fetchone()[0])
-    assert fmt(sum(stresses) / len(stresses)) in html
-    assert fmt(min(stresses)) in html and fmt(max(stresses)) in html
-    assert version in html
-    assert "base case id" in html and "asdem version" in html
+    packing = the_row(tables["Packing after compression (over all finished cases)"],
+                      quantity="plate confining stress after compression")
+    assert packing["mean"] == fmt(sum(stresses) / len(stresses))
+    assert (packing["min"], packing["max"]) == (fmt(min(stresses)), fmt(max(stresses)))
+    assert packing["cases"] == str(len(stresses))
+    info = tables["Campaign"]
+    assert the_row(info, item="LIGGGHTS version")["value"] == version
+    assert re.fullmatch(r"[0-9a-f]{16}", the_row(info, item="base case id (hash of canonical parameters)")["value"])
+    assert the_row(info, item="asdem version (this report)")["value"] == orchestrator.__version__
 
 
 # --- failures, escaping, a row without a stored signal ----------------------------------------------
@@ -174,8 +316,8 @@ def test_failed_case_reason_escaped_and_missing_signal(tmp_path):
     paths = write_report(store, tmp_path / "out")
     html = paths["html"].read_text()
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in html and "<script>" not in html
-    failures = html[html.index('id="failures"'):]
-    assert cid in failures and "failed" in failures
+    failed = the_row(html_tables(html)["Failed or flagged cases"], case=cid)
+    assert failed["status"] == "failed" and failed["reason"] == "LIGGGHTS exited 1: ERROR: <script>alert(1)</script>"
     assert f"{vid} (signal unavailable" in html
     assert "LIGGGHTS exited 1" in paths["markdown"].read_text()
 

@@ -601,6 +601,8 @@ def final_verdict(out: dict[str, Any]) -> dict[str, Any]:
         label, optimum, verify = "all", out["optimize"]["optima"]["all"], out["verify"]
     rows = [row for row in verify["table"] if row["optimum"] == label]
     return {"round": len(out.get("rounds") or []), "label": label, "parameters": optimum["optimum"]["natural"],
+            # the factors the screening fixed, at the values every run used
+            "fixed": dict((out.get("screening") or {}).get("fixed") or {}),
             "rows": rows, "passed": bool(rows) and all(row.get("verdict") == "pass" for row in rows)}
 
 

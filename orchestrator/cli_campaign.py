@@ -54,7 +54,8 @@ def _print_answer(result: dict) -> None:
                            for row in verdict["rows"] if row.get("error_pct") is not None)
         word = "[green]PASS[/]" if verdict["passed"] else "[red]FAIL[/]"
         console.print(f"calibration verdict: {word} after {where}: {errors}", highlight=False)
-        console.print("  parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in verdict["parameters"].items()),
+        console.print("  parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in verdict["parameters"].items())
+                      + "".join(f", {k} = {v:.4g} (fixed)" for k, v in (verdict.get("fixed") or {}).items()),
                       highlight=False)
     bands = (result.get("optimize") or {}).get("bands")
     if bands:

@@ -443,7 +443,9 @@ def answer(snap: Snapshot) -> dict[str, Any] | None:
     if ver is None or opt is None or "all" not in opt["optima"]:
         return None
     rows = [r for r in ver["table"] if r["optimum"] == "all"]
+    fixed = (stage_result(snap, "screening") or {}).get("fixed") or {}
     return {"rounds": [], "verdict": {"round": 0, "label": "all", "parameters": opt["optima"]["all"]["optimum"]["natural"],
+                                      "fixed": fixed,
                                       "rows": rows, "passed": bool(rows) and all(r.get("verdict") == "pass" for r in rows)}}
 
 
@@ -486,8 +488,10 @@ def answer_section(snap: Snapshot) -> dict[str, Any] | None:
                     ["index", "simulated (mean)", "95 % CI of the mean", "measured", "error (%)", "tolerance (%)",
                      "verdict", "target inside CI"], rows,
                     marks=["ok" if r.get("verdict") == "pass" else "bad" for r in v["rows"]])
-    params = Table("Calibrated parameters", ["factor", "value"],
-                   [[factor_heading(n, campaign), fmt(x, 5)] for n, x in v["parameters"].items()])
+    params = Table("Calibrated parameters", ["factor", "value", "how"],
+                   [[factor_heading(n, campaign), fmt(x, 5), "calibrated"] for n, x in v["parameters"].items()]
+                   + [[factor_heading(n, campaign), fmt(x, 5), "fixed by the screening (mid level)"]
+                      for n, x in (v.get("fixed") or {}).items()])
     opt = stage_result(snap, "optimize") or {}
     bands = opt.get("bands")
     return {"passed": v["passed"], "round": v["round"], "verdict": verdict, "parameters": params,

@@ -466,7 +466,9 @@ def test_answer_verdict_and_bands_open_the_report(tmp_path):
         assert cell["simulated (mean)"] == fmt(row["simulated"])
         assert cell["verdict"] == (row.get("verdict") or "")
     natural = _stage("optimize")["optima"]["all"]["optimum"]["natural"]
-    assert [c["value"] for c in params] == [fmt(v, 5) for v in natural.values()]
+    fixed = _stage("screening")["fixed"]
+    assert [c["value"] for c in params] == [fmt(v, 5) for v in [*natural.values(), *fixed.values()]]
+    assert [c["how"] for c in params] == ["calibrated"] * len(natural) + ["fixed by the screening (mid level)"] * len(fixed)
     assert len(band) == len(b["factors"])
     for cell, fb in zip(band, b["factors"]):
         expect = "none" if fb["band_low"] is None else f"{fmt(fb['band_low'], 4)} .. {fmt(fb['band_high'], 4)}"

@@ -164,7 +164,8 @@ def test_smooth_excitation_follows_the_hann_envelope(smoke_run, tmp_path):
 
 
 def test_vtk_output_on_two_ranks(smoke_run, tmp_path):
-    # also checks mpirun -np 2 (as root in CI: launch sets OMPI_ALLOW_RUN_AS_ROOT)
+    # also runs under mpirun -np 2 (as root in CI: launch sets OMPI_ALLOW_RUN_AS_ROOT):
+    # the log names a two-rank processor grid
     _, directory, text = wave_only(smoke_run, tmp_path, ["output.vtk=true"], "in.wave_reference", np_=2)
     assert "2 by 1 by 1 MPI processor grid" in text or "1 by 2 by 1 MPI processor grid" in text
     post = directory / "post"
@@ -179,9 +180,20 @@ def test_vtk_output_on_two_ranks(smoke_run, tmp_path):
     assert "radius" in body and "POINT_DATA" in body
     mesh_head = meshes[-1].read_text().splitlines()[:4]
     assert mesh_head[3] == "DATASET POLYDATA"
-    # the record is still written, and the reference run is the same as on one rank at t <= 0
+    # the record is still written, and the reference run is the same as the session's
+    # one-rank run at t <= 0 (same restart, same steps): the same time axis, and forces equal
+    # up to the summation order, which differs between one and two ranks (1e-13 relative here)
     ref = load(directory / "recv_reference.txt")
-    assert ref.shape[1] == len(COLUMNS)
+    one = load(smoke_run[0] / "recv_reference.txt")
+    assert ref.shape == one.shape and ref.shape[1] == len(COLUMNS)
+    np.testing.assert_array_equal(ref[:, 1], one[:, 1])
+    before = ref[:, 1] <= 0
+    assert before.sum() > 100
+    for col in ("receiver_fx", "receiver_fy", "receiver_fz", "exciter_fy", "plate_fz"):
+        i = COLUMNS.index(col)
+        scale = np.max(np.abs(one[before, i]))
+        assert scale > 1.0, col  # the compressed soil pushes on every wall
+        np.testing.assert_allclose(ref[before, i], one[before, i], rtol=0, atol=1e-9 * scale, err_msg=col)
 
 
 # --- failures ---------------------------------------------------------------------------

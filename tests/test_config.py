@@ -102,6 +102,13 @@ def test_auto_time_steps_are_the_documented_fractions():
     assert cfg.fill_time_step(c) == pytest.approx(cfg.AUTO_FILL_FRACTION * crit, rel=0.05)
     dt_w = cfg.wave_time_step(c)
     assert dt_w <= cfg.AUTO_WAVE_FRACTION * crit
+    # by hand, the defaults (R = 1 mm, G = 1.4 GPa, nu = 0.3, rho = 2650 kg/m3): Rayleigh
+    # pi R sqrt(rho / G) / (0.1631 nu + 0.8766) = 4.32223e-6 / 0.92553 = 4.67001e-6 s; the fill
+    # at the documented 15 %, two significant digits: 7.0e-7 s; the wave at most 10 %
+    # (4.67e-7 s) and a whole fraction of the 1e-7 s sampling interval: 1e-7 s
+    assert crit == pytest.approx(4.67001e-6, rel=1e-5)
+    assert cfg.fill_time_step(c) == pytest.approx(7.0e-7, rel=1e-12)
+    assert dt_w == pytest.approx(1e-7, rel=1e-12)
     # a whole number of steps per sampling interval
     assert cfg.whole_steps(c.receiver.sampling_interval, dt_w) is not None
 

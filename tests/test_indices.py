@@ -331,6 +331,9 @@ def test_real_smoke_record_reproduces_recorded_indices(tmp_path):
     i = np.flatnonzero(post & (a >= level))[0]
     t_cross = sig.time[i - 1] + (level - a[i - 1]) / (a[i] - a[i - 1]) * (sig.time[i] - sig.time[i - 1])
     assert default.arrival_time == pytest.approx(t_cross, abs=1e-12)
+    # velocity = path (the smoke box's 50 mm) / that arrival
+    assert default.path_length == 0.05
+    assert default.velocity == pytest.approx(0.05 / t_cross, rel=1e-8)
     assert default.dominant_frequency == default.gates["two_cycles"][2]
     ind = default
     assert ind.flags == ()

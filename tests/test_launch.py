@@ -75,6 +75,11 @@ def test_packing_reports_from_a_real_log():
                        "compression_ratio": pytest.approx(0.12000095210837397),
                        "plate_force": pytest.approx(2321.9859522136417),
                        "plate_stress": pytest.approx(2902482.440267052)}
+    # by hand from the log's own heights and force: the stroke over the soil height, and the
+    # force over the plate (16 mm x 50 mm)
+    assert packing["compression_ratio"] == pytest.approx((0.02475355359945 - 0.021783103599450335) / 0.02475355359945,
+                                                         rel=1e-12)
+    assert packing["plate_stress"] == pytest.approx(2321.9859522136417 / (0.016 * 0.05), rel=1e-12)
 
 
 def test_wave_reports_keep_runs_apart():

@@ -7,6 +7,8 @@ tests/data/golden/smoke/ from the current templates; review the diff before comm
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -56,6 +58,13 @@ def test_smoke_decks_match_golden(name):
 
 def test_smoke_case_id_matches_golden():
     assert render.render_case(smoke()).case_id == (GOLDEN / "case_id").read_text().strip()
+    # the same id by a second route: sha256 of the validated parameters as sorted compact
+    # JSON, without what does not change the numbers (name, templates, execution, indices)
+    data = smoke().model_dump(mode="json")
+    for key in ("name", "templates", "execution", "indices"):
+        data.pop(key, None)
+    blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
+    assert hashlib.sha256(blob).hexdigest()[:16] == (GOLDEN / "case_id").read_text().strip()
 
 
 def test_rendered_smoke_deck_content():
@@ -241,7 +250,14 @@ def test_case_json_contents():
     assert j["derived"]["hard_particles"] is True
     assert j["wave"] == render.wave_meta(smoke())
     assert j["wave"]["dt"] == 1e-7 and j["wave"]["path_length"] == 0.05
+    # the rest by hand from cases/smoke.toml
+    assert j["wave"] == {"dt": 1e-7, "sample_interval": 1e-7, "baseline": 2e-5, "record_length": 4e-4,
+                         "path_length": 0.05, "frequency": 40000.0, "amplitude": 1e-5, "cycles": 1, "shape": "sine"}
     assert j["records"] == render.RECORD_FILES
+    # the record files named in case.json are the files the wave decks write
+    assert j["records"] == {"reference": "recv_reference.txt", "excited": "recv_excited.txt"}
+    for run, name in j["records"].items():
+        assert name in deck.files[f"in.wave_{run}"], run
 
 
 # --- CLI: nothing written on bad input; templates export --------------------------------

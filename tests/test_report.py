@@ -158,6 +158,14 @@ def the_row(rows: list[dict[str, str]], **match: str) -> dict[str, str]:
     return found[0]
 
 
+def test_fmt_writes_six_significant_digits_by_hand():
+    """The tables' number format, by hand (the table checks below compare cells with it)."""
+    assert fmt(2902482.440267052) == "2.90248e+06" and fmt(0.12000095210837397) == "0.120001"
+    assert fmt(439.4313018768045) == "439.431" and fmt(8954.492223244106, 4) == "8954"
+    assert fmt(3) == "3" and fmt(True) == "yes" and fmt(None) == "–" and fmt(float("nan")) == "–"
+    assert fmt_p(5e-5) == "< 0.0001" and fmt_p(0.01234) == "0.0123" and fmt_p(None) == "–"
+
+
 def test_the_table_parsers_read_cells_by_row_and_column():
     """The parsers themselves, on a hand-written table: a number elsewhere on the page or
     in another column does not count."""

@@ -10,7 +10,6 @@ The CLI maps them to exit codes 2, 3 and 4.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 

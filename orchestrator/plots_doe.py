@@ -16,7 +16,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
 
 from orchestrator.analysis import ScreeningResult, SurfaceFit, screening_from_fit  # noqa: E402
 from orchestrator.desirability import Goal, Optimum, overall_desirability  # noqa: E402

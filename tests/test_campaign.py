@@ -478,3 +478,62 @@ def test_point_means_average_each_point_over_its_seeds():
     assert list(m["velocity"]) == [410.0, 305.0] and list(m["plate_stress"]) == [2.0, 2.0]
     assert list(m["soil.density_coded"]) == [-1.0, 1.0]
     assert "seed" not in m and "case_id" not in m
+
+
+def cubic_truth(params: dict) -> dict[str, float]:
+    """A truth a quadratic over the whole range misses (cubic in G) but fits on half of it."""
+    g, nu, e = (coded(params, n) for n in ("soil.shear_modulus", "soil.poisson_ratio", "soil.restitution"))
+    return {"velocity": 420 + 60 * g + 30 * nu + 40 * g ** 3,
+            "dominant_frequency": 10000 + 1500 * g - 600 * e + 900 * g ** 3}
+
+
+def test_a_failed_verdict_starts_a_refinement_round_that_fits_the_truth_better(tmp_path, monkeypatch):
+    """The whole-range quadratic cannot follow the cubic in G, so the all-targets optimum
+    misses the targets by more than the 0.3 % tolerance; the round's local design on half
+    the range follows it better: smaller errors, and every round is stored and reported."""
+    ex = FakeExecutor(cubic_truth)
+    monkeypatch.setattr(pipeline, "make_executor", lambda *a, **k: ex)
+    # targets at a soil off the centre, where the cubic bends: G coded 0.6, nu 0.2, e -0.3
+    point = {"velocity": 420 + 60 * 0.6 + 30 * 0.2 + 40 * 0.6 ** 3,
+             "dominant_frequency": 10000 + 1500 * 0.6 + 600 * 0.3 + 900 * 0.6 ** 3}
+    path = write_campaign(tmp_path, "[verify]\nruns = 2\ntolerance_pct = 0.3\n[refine]\nmax_rounds = 2\n")
+    path.write_text(path.read_text().replace(
+        "responses = { velocity = 470.0, dominant_frequency = 10500.0 }",
+        f"responses = {{ velocity = {point['velocity']}, dominant_frequency = {point['dominant_frequency']} }}"))
+    loaded = load_campaign(path)
+    out = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False))
+
+    def errors(table, label):
+        return {r["response"]: r["error_pct"] for r in table if r["optimum"] == label}
+
+    first = errors(out["verify"]["table"], "all")
+    assert max(first.values()) > 0.3, first  # the whole-range quadratic misses
+    assert 1 <= len(out["rounds"]) <= 2
+    r1 = out["rounds"][0]
+    refined = errors(r1["verify"]["table"], "all, round 1")
+    assert max(refined.values()) < max(first.values()), (first, refined)
+    # the round narrowed every kept factor to half its range, on the campaign's seeds
+    for f in r1["factors"]:
+        lo, hi = FACTORS[f["name"]]
+        assert f["high"] - f["low"] == pytest.approx((hi - lo) / 2)
+    assert out["verdict"]["round"] == len(out["rounds"])
+    if out["verdict"]["passed"]:
+        assert all(r["verdict"] == "pass" for r in out["verdict"]["rows"])
+    # each round's verification on its own fresh seeds, stored with its criterion
+    with Store(loaded.store_path) as store:
+        for k in range(1, len(out["rounds"]) + 1):
+            seeds = store.meta(f"verification_criterion_verify{k}")["seeds"]
+            assert seeds == [s + 1000 * k for s in loaded.campaign.verify_seeds]
+            assert set(store.results_table(f"verify{k}")["seed"]) == set(seeds)
+        stored = store.stage("verdict")["result"]
+    assert stored["verdict"] == out["verdict"]
+    # a rerun computes nothing again
+    ran = len(ex.ran)
+    again = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False))
+    assert len(ex.ran) == ran and again["verdict"] == out["verdict"]
+
+
+def test_no_refinement_round_when_the_verdict_passes_or_rounds_are_off(tmp_path, fake):
+    path = write_campaign(tmp_path, "[refine]\nmax_rounds = 0\n[verify]\ntolerance_pct = 0.0001\n")
+    out = pipeline.calibrate(load_campaign(path), pipeline.RunOptions(live_progress=False))
+    assert out["rounds"] == [] and out["verdict"]["round"] == 0 and out["verdict"]["passed"] is False

@@ -351,8 +351,9 @@ def verification_figure(rows: Sequence[Mapping[str, Any]], responses: Mapping[st
             e = row.get("error_pct")
             if _finite(e) and _finite(row.get("simulated")):
                 ax.text(xi, row["simulated"] * a.scale, f"{e:.1f} %", ha="center", va="bottom", fontsize=8)
-        ax.set_xticks(x, [("both" if lb == "all" else lb.replace(" alone", "\nalone").replace(", round", "\nround"))
-                          for lb in labels], fontsize=8)
+        ax.set_xticks(x, [lb.replace("all", "both", 1).replace(" alone", "\nalone").replace(", round", "\nround")
+                          if lb == "all" or lb.startswith("all,") else lb.replace(" alone", "\nalone") for lb in labels],
+                      fontsize=8)
         ax.set_ylabel(a.label)
         ax.set_xlabel("optimised for")
         ax.set_title(f"{a.name} (numbers: error of simulated vs measured)", fontsize=9)

@@ -416,6 +416,15 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
             store.set_meta("campaign", {"name": c.name, "path": str(loaded.path), "campaign": c.model_dump(mode="json"),
                                         "base_case": loaded.base_data, "liggghts_version": loaded.liggghts_build})
 
+        # 0. optional noise study at the base case ---------------------------------------
+        if c.noise.seeds:
+            result = _noise_stage(loaded, store, options, console)
+            if result is None:
+                return {"dry_run": True}
+            out["noise"] = result
+            if stop_after("noise"):
+                return out
+
         # 1. screening -----------------------------------------------------------------
         factors = [f.factor for f in c.factors]
         screen_design = screening_design(c)
@@ -535,6 +544,22 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
                              {"rounds": out["rounds"], "verdict": out["verdict"]})
         stop_after("refine")
     return out
+
+
+def _noise_stage(loaded: LoadedCampaign, store: Store, options: RunOptions, console: Console
+                 ) -> dict[str, Any] | None:
+    """The base case over the noise stage's fresh seeds, each with its own fill: every
+    index's mean, SD, CV and CI over them (``orchestrator.noise``). None on a dry run."""
+    seeds = loaded.campaign.noise.seed_list
+    planned = noise_cases(loaded.base_case, seeds, loaded.liggghts_build, loaded.allow_shell)
+    key = inputs_hash(NOISE_STAGE, [p.result_key for p in planned])
+
+    def analyse_noise(_table: pd.DataFrame) -> dict[str, Any]:
+        results = store.results([p.case_id for p in planned])
+        values = [noise.index_values(r.indices, r.packing) for r in results.values() if r.ok]
+        return {"seeds": seeds, "usable": len(values), "summary": noise.noise_summary(values)}
+
+    return _case_stage(store, loaded, options, console, NOISE_STAGE, planned, key, True, analyse_noise)
 
 
 def _optimum(c, models: dict[str, analysis.SurfaceFit], factors: list[doe.Factor], bounds: list[tuple[float, float]],
@@ -659,9 +684,10 @@ def _refine_round(loaded: LoadedCampaign, store: Store, options: RunOptions, con
     earlier = ["surface", *(f"refine{k}" for k in range(1, round_no))]
     key = inputs_hash(stage, [p.result_key for p in planned], earlier, [r["key"] for r in out["rounds"]],
                       out["surface"], s, c.refine, c.optimize, c.responses, c.response_sd, c.alpha)
-    console.print(f"[bold]refinement round {round_no}[/]: the all-targets optimum failed its verdict; a local "
-                  f"{kind} around it on " + ", ".join(f"{f.name} {f.low:.4g}..{f.high:.4g}" for f in local),
-                  highlight=False)
+    if _stage_done(store, stage, key, options) is None:
+        console.print(f"[bold]refinement round {round_no}[/]: the all-targets optimum failed its verdict; a local "
+                      f"{kind} around it on " + ", ".join(f"{f.name} {f.low:.4g}..{f.high:.4g}" for f in local),
+                      highlight=False)
 
     def analyse_round(table: pd.DataFrame) -> dict[str, Any]:
         frames = []

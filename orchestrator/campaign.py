@@ -34,6 +34,9 @@ SEED_OFFSET_PER_REPEAT = 1000
 #: Verification seeds start above this (design seeds are the replicate seeds + 1000 k).
 VERIFY_SEED_BASE = 100_000
 
+#: The campaign's noise stage runs the base case from this seed + 1 up.
+NOISE_SEED_BASE = 300_000
+
 #: Index names a campaign can use as responses (keys of the indices JSON).
 RESPONSES = ("velocity", "dominant_frequency", "arrival_time", "whole_record_frequency")
 
@@ -157,6 +160,18 @@ class Target(_Section):
     sd: cfg.Real(ge=0, le=1e9) = 0.0
 
 
+class NoiseStage(_Section):
+    """A first stage at the base case: its indices over ``seeds`` fresh packing seeds
+    (``asdem noise`` inside the campaign), reported with the design; 0 = none."""
+
+    seeds: cfg.Count(0, 200) = 0
+    first_seed: cfg.Count(0, cfg.MAX_SEED) = NOISE_SEED_BASE + 1
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.first_seed, self.first_seed + self.seeds))
+
+
 class Refine(_Section):
     """Refinement rounds: when a verdict of the all-targets optimum fails, a local design
     on narrowed ranges around it (``half_width`` of the current coded range, in the same
@@ -224,6 +239,7 @@ class Campaign(_Section):
     optimize: Optimize = Optimize()
     verify: Verify = Verify()
     refine: Refine = Refine()
+    noise: NoiseStage = NoiseStage()
     executor: Executor = Executor()
 
     @model_validator(mode="before")
@@ -285,6 +301,13 @@ class Campaign(_Section):
                 raise ValueError(f"{where}: {reused} are design seeds; verification needs fresh packings")
             if max(seeds) > cfg.MAX_SEED:
                 raise ValueError(f"{where}: {max(seeds)} is above the largest seed {cfg.MAX_SEED}")
+        fresh = {s for r in range(self.refine.max_rounds + 1) for s in self.round_verify_seeds(r)}
+        reused = sorted(set(self.noise.seed_list) & (design_seeds | fresh))
+        if reused:
+            raise ValueError(f"noise.seeds: {reused[:5]} are design or verification seeds; the noise stage needs "
+                             "its own (noise.first_seed)")
+        if self.noise.seeds and max(self.noise.seed_list) > cfg.MAX_SEED:
+            raise ValueError(f"noise: seeds up to {max(self.noise.seed_list)} exceed the largest seed {cfg.MAX_SEED}")
         unknown = sorted(set(self.response_sd) - set(self.responses))
         if unknown:
             raise ValueError(f"response_sd: {unknown} are not responses of this campaign")

@@ -73,7 +73,7 @@ def calibrate_cmd(
     executor: Optional[str] = typer.Option(None, "--executor", help="local or slurm (overrides executor.kind)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", min=1, help="Concurrent local cases (default cores / ranks)."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write the HTML/Markdown report at the end."),
-    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: screening, surface, optimize, verify (before any refinement round) or refine."),
+    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: noise, screening, surface, optimize, verify (before any refinement round) or refine."),
     allow_shell: bool = typer.Option(
         False, "--allow-shell",
         help="Accept decks with commands that run programs (shell, dump movie, ...): only for templates you trust."),
@@ -83,7 +83,8 @@ def calibrate_cmd(
 ) -> None:
     """Run (or resume) the whole calibration study of a campaign.
 
-    Screening (Plackett-Burman, ANOVA, ranking) -> significant factors go on, others
+    [Optional: the base case over fresh seeds, [noise] seeds.] Screening
+    (Plackett-Burman, ANOVA, ranking) -> significant factors go on, others
     fixed at mid levels -> optional steepest ascent -> Box-Behnken -> quadratic fits and
     term reduction -> desirability optimisation (all targets together and each alone)
     -> verification on fresh seeds with a verdict per target -> while the all-targets
@@ -138,7 +139,8 @@ def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TO
     rounds = sorted((s["name"] for s in st["stages"] if s["name"].startswith(("refine", "verify"))
                      and s["name"] not in STAGES), key=lambda n: (int(n.lstrip("refinvy") or 0), n))
     # the refinement rounds as they are stored (refine1, verify1, ...), then the answer
-    for name in (*(n for n in STAGES if n != "refine"), *rounds, "verdict"):
+    shown = [n for n in STAGES if n != "refine" and (n != "noise" or loaded.campaign.noise.seeds or n in done)]
+    for name in (*shown, *rounds, "verdict"):
         counts = st["cases"].get(name, {})
         cases = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
         state = done.get(name, "not started")

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 #: The calibration pipeline's stages, in order.
-STAGES = ("screening", "steepest_ascent", "surface", "optimize", "verify", "refine")
+STAGES = ("noise", "screening", "steepest_ascent", "surface", "optimize", "verify", "refine")
 
 
 @dataclass(frozen=True)

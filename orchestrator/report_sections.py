@@ -53,7 +53,7 @@ PARAM_UNITS = {
 }
 BENCH_SECTIONS = ("box", "particles", "soil", "steel", "pzt", "contacts", "protocol", "excitation", "receiver",
                   "indices")
-STAGE_TITLES = {"screening": "screening", "steepest_ascent": "steepest ascent", "surface": "response surface",
+STAGE_TITLES = {"noise": "noise (base case)", "screening": "screening", "steepest_ascent": "steepest ascent", "surface": "response surface",
                 "verify": "verification", **{f"refine{k}": f"refinement round {k}" for k in range(1, 11)},
                 **{f"verify{k}": f"verification, round {k}" for k in range(1, 11)}}
 
@@ -519,6 +519,22 @@ def rounds_section(snap: Snapshot) -> list[dict[str, Any]]:
     return out
 
 
+def noise_section(snap: Snapshot) -> Table | None:
+    """The campaign's noise stage: every index over the base case's fresh seeds."""
+    res = stage_result(snap, "noise")
+    if res is None:
+        return None
+    rows = []
+    for name, st in res["summary"].items():
+        ci = st.get("ci")
+        rows.append([st["label"], st["unit"], str(st["n"]), fmt(st["mean"], 4), fmt(st["sd"], 4),
+                     fmt(st["cv_pct"], 3), "" if not ci else f"{fmt(ci[0], 4)} .. {fmt(ci[1], 4)}"])
+    return Table(f"Packing noise at the base case ({res['usable']} of {len(res['seeds'])} seeds usable)",
+                 ["index", "unit", "n", "mean", "SD", "CV (%)", "95 % CI of the mean"], rows,
+                 note=f"the base case at the fresh packing seeds {res['seeds'][0]}..{res['seeds'][-1]}, each its own "
+                      "fill: one run is one draw of the packing (docs/noise.md)")
+
+
 def failures_section(snap: Snapshot) -> Table:
     """Every failed or flagged case of every stage, with its reason."""
     rows, marks = [], []
@@ -589,7 +605,9 @@ def stages_section(snap: Snapshot) -> Table:
     rows = []
     res = answer(snap) or {}
     rounds = [n for r in res.get("rounds") or [] for n in (f"refine{r['round']}", f"verify{r['round']}")]
-    for name in ("screening", "steepest_ascent", "surface", "optimize", "verify", *rounds):
+    for name in ("noise", "screening", "steepest_ascent", "surface", "optimize", "verify", *rounds):
+        if name == "noise" and name not in snap.stages:
+            continue
         s = snap.stages.get(name)
         t = snap.tables.get(name)
         counts = t["status"].value_counts().to_dict() if t is not None else {}
@@ -607,6 +625,7 @@ SECTIONS: list[tuple[str, Callable[[Snapshot], Any]]] = [
     ("answer", answer_section),
     ("bench", bench_section),
     ("stages", stages_section),
+    ("noise", noise_section),
     ("screening", screening_section),
     ("surface", surface_section),
     ("optimize", optimize_section),

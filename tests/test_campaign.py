@@ -537,3 +537,37 @@ def test_no_refinement_round_when_the_verdict_passes_or_rounds_are_off(tmp_path,
     path = write_campaign(tmp_path, "[refine]\nmax_rounds = 0\n[verify]\ntolerance_pct = 0.0001\n")
     out = pipeline.calibrate(load_campaign(path), pipeline.RunOptions(live_progress=False))
     assert out["rounds"] == [] and out["verdict"]["round"] == 0 and out["verdict"]["passed"] is False
+
+
+def test_the_noise_stage_runs_the_base_case_over_fresh_seeds_first(tmp_path, fake):
+    path = write_campaign(tmp_path, "[noise]\nseeds = 3\n")
+    loaded = load_campaign(path)
+    out = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="noise"))
+    assert set(out) == {"noise"} and out["noise"]["seeds"] == [300001, 300002, 300003]
+    assert len(fake.ran) == 3 and not fake.packings  # each seed its own fill
+    # the base case's frequency by hand: the smoke case's soil coded, plus the seed wobble
+    base = loaded.base_case.model_dump(mode="json")
+    expected = [truth({**base, "particles": {**base["particles"], "seed": s}})["dominant_frequency"]
+                for s in (300001, 300002, 300003)]
+    st = out["noise"]["summary"]["dominant_frequency"]
+    assert st["n"] == 3 and st["mean"] == pytest.approx(np.mean(expected))
+    assert st["sd"] == pytest.approx(np.std(expected, ddof=1))
+    with Store(loaded.store_path) as store:
+        assert set(store.results_table("noise")["seed"]) == {300001, 300002, 300003}
+    # then the design goes on; the noise stage is not run again
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="screening"))
+    assert len(fake.ran) == 3 + 12
+    # the report shows it beside the bench, its frequency row holding the mean
+    from orchestrator.report import write_report
+    from orchestrator.report_sections import fmt
+
+    md = write_report(loaded.store_path, tmp_path / "report")["markdown"].read_text()
+    table = md[md.index("**Packing noise at the base case (3 of 3 seeds usable)**"):]
+    row = next(line for line in table.splitlines() if line.startswith("| first-wave dominant frequency"))
+    assert f"| {fmt(np.mean(expected), 4)} |" in row and "| 3 |" in row
+
+
+def test_noise_seeds_that_a_design_uses_are_refused(tmp_path):
+    path = write_campaign(tmp_path, "seeds = [7]\n[noise]\nseeds = 2\nfirst_seed = 6\n")
+    with pytest.raises(ConfigError, match="noise.seeds"):
+        load_campaign(path)

@@ -1,0 +1,68 @@
+"""The ensemble test of a lever that changes the packing: two `asdem noise` studies of the
+same case and seeds, the baseline and the lever, compared index by index.
+
+    python bench/ensemble.py BASELINE.json LEVER.json [--index velocity_threshold ...]
+
+BASELINE.json and LEVER.json are `asdem noise --json` outputs. A lever that changes the
+realisation of the soil (fill or compression protocol, shared packings, insertion) cannot
+be judged run by run; it passes when, for every index, over the seeds (>= 8 each):
+
+- the means differ by at most two standard errors of the difference, **and** by at most
+  3 % of the baseline's mean;
+- the lever's SD is at most 1.25 x the baseline's.
+
+It also reports the cost: core seconds per run of each study (wall time x ranks) and
+their ratio. Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from _common import emit  # noqa: E402
+
+DEFAULT_INDICES = ("velocity_threshold", "dominant_frequency", "plate_stress")
+MIN_SEEDS = 8
+
+
+def ensemble_test(base: dict, lever: dict) -> dict:
+    """The test on two ``summarize`` results of one index (pure)."""
+    n0, n1 = base["n"], lever["n"]
+    if n0 < 2 or n1 < 2:
+        return {"verdict": "too few seeds", "n": [n0, n1]}
+    diff = lever["mean"] - base["mean"]
+    se = math.sqrt(base["sd"] ** 2 / n0 + lever["sd"] ** 2 / n1)
+    rel = abs(diff) / abs(base["mean"]) * 100
+    sd_ratio = lever["sd"] / base["sd"] if base["sd"] > 0 else math.inf
+    checks = {"within_2_se": abs(diff) <= 2 * se, "within_3_pct": rel <= 3.0, "sd_not_inflated": sd_ratio <= 1.25,
+              "enough_seeds": min(n0, n1) >= MIN_SEEDS}
+    return {"n": [n0, n1], "mean": [base["mean"], lever["mean"]], "sd": [base["sd"], lever["sd"]],
+            "difference": diff, "se_difference": se, "difference_pct": rel, "sd_ratio": sd_ratio, **checks,
+            "verdict": "pass" if all(checks.values()) else "fail"}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("baseline", type=Path)
+    ap.add_argument("lever", type=Path)
+    ap.add_argument("--index", action="append", default=None)
+    args = ap.parse_args()
+    base, lever = (json.loads(p.read_text()) for p in (args.baseline, args.lever))
+    if base["seeds"] != lever["seeds"]:
+        print(f"warning: different seeds ({base['seeds']} vs {lever['seeds']})", file=sys.stderr)
+    indices = args.index or list(DEFAULT_INDICES)
+    tests = {name: ensemble_test(base["summary"][name], lever["summary"][name]) for name in indices}
+    c0, c1 = base.get("core_seconds_per_run"), lever.get("core_seconds_per_run")
+    emit({"baseline": str(args.baseline), "lever": str(args.lever), "tests": tests,
+          "verdict": "pass" if all(t["verdict"] == "pass" for t in tests.values()) else "fail",
+          "core_seconds_per_run": [c0, c1], "cost_ratio": c1 / c0 if c0 and c1 else None})
+
+
+if __name__ == "__main__":
+    main()

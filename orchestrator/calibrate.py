@@ -529,8 +529,9 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         # 6. refinement rounds: while the all-targets optimum fails a verdict ---------------
         out["rounds"] = []
         for round_no in range(1, c.refine.max_rounds + 1):
-            last = out["rounds"][-1]["verify"] if out["rounds"] else out["verify"]
-            if not failed_verdicts(last["table"], "all"):
+            last, label = (out["rounds"][-1]["verify"], out["rounds"][-1]["label"]) if out["rounds"] \
+                else (out["verify"], "all")
+            if not failed_verdicts(last["table"], label):
                 break
             result = _refine_round(loaded, store, options, console, round_no, surface_factors, fixed, out)
             if result is None:

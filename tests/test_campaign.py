@@ -517,6 +517,9 @@ def test_a_failed_verdict_starts_a_refinement_round_that_fits_the_truth_better(t
         lo, hi = FACTORS[f["name"]]
         assert f["high"] - f["low"] == pytest.approx((hi - lo) / 2)
     assert out["verdict"]["round"] == len(out["rounds"])
+    # a round that fails is followed by the next, up to max_rounds; one that passes ends them
+    round1_passed = all(r["verdict"] == "pass" for r in r1["verify"]["table"])
+    assert len(out["rounds"]) == (1 if round1_passed else 2)
     if out["verdict"]["passed"]:
         assert all(r["verdict"] == "pass" for r in out["verdict"]["rows"])
     # each round's verification on its own fresh seeds, stored with its criterion
@@ -571,3 +574,22 @@ def test_noise_seeds_that_a_design_uses_are_refused(tmp_path):
     path = write_campaign(tmp_path, "seeds = [7]\n[noise]\nseeds = 2\nfirst_seed = 6\n")
     with pytest.raises(ConfigError, match="noise.seeds"):
         load_campaign(path)
+
+
+def test_rounds_go_on_while_the_verdict_fails_narrowing_each_time(tmp_path, fake):
+    path = write_campaign(tmp_path, "[refine]\nmax_rounds = 2\ncenter = 1\n[verify]\nruns = 1\ntolerance_pct = 0.0001\n")
+    loaded = load_campaign(path)
+    out = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False))
+    assert [r["round"] for r in out["rounds"]] == [1, 2]
+    assert [r["label"] for r in out["rounds"]] == ["all, round 1", "all, round 2"]
+    for r, width in zip(out["rounds"], (0.5, 0.25)):  # half_width ** k of the coded range
+        for f in r["factors"]:
+            lo, hi = FACTORS[f["name"]]
+            assert f["high"] - f["low"] == pytest.approx(width * (hi - lo))
+    # round 2 is centred on round 1's optimum (moved inwards only at a bound)
+    opt1 = out["rounds"][0]["optimum"]["optimum"]["natural"]
+    for f in out["rounds"][1]["factors"]:
+        lo, hi = FACTORS[f["name"]]
+        expected = min(max(opt1[f["name"]], lo + (hi - lo) / 8), hi - (hi - lo) / 8)
+        assert (f["low"] + f["high"]) / 2 == pytest.approx(expected)
+    assert out["verdict"]["round"] == 2 and out["verdict"]["passed"] is False

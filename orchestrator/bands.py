@@ -119,14 +119,37 @@ def parameter_bands(models: Mapping[str, SurfaceFit], factors: Sequence[Factor],
     }
 
 
+def band_kind(band: Mapping[str, Any], step_coded: float, half_range: float) -> str:
+    """``identified`` (inside the range), ``one-sided`` (reaches one end of the searched
+    range: the targets bound the factor on one side only), ``not identified`` (spans it)
+    or ``none`` (no consistent point). ``step_coded`` x ``half_range``: the grid step in
+    natural units, the tolerance at the ends."""
+    if band["band_low"] is None:
+        return "none"
+    if band["unidentified"]:
+        return "not identified"
+    tol = 0.5 * step_coded * half_range
+    at_low, at_high = band["band_low"] <= band["low"] + tol, band["band_high"] >= band["high"] - tol
+    return "one-sided" if at_low or at_high else "identified"
+
+
+def band_kinds(bands: Mapping[str, Any]) -> dict[str, str]:
+    """:func:`band_kind` of every factor of a :func:`parameter_bands` result."""
+    return {b["name"]: band_kind(b, bands["step_coded"][b["name"]], (b["high"] - b["low"]) / 2)
+            for b in bands["factors"]}
+
+
 def band_summary(bands: Mapping[str, Any]) -> list[str]:
     """One line per factor, for the console and the report."""
     lines = []
     if not bands.get("consistent_points"):
         return ["no parameter set in the searched region predicts every target within its band"]
+    kinds = band_kinds(bands)
     for b in bands["factors"]:
         text = f"{b['name']}: {b['band_low']:.4g} .. {b['band_high']:.4g} (searched {b['low']:.4g} .. {b['high']:.4g})"
-        if b["unidentified"]:
+        if kinds[b["name"]] == "not identified":
             text += ": not identified by the targets (the band spans the range)"
+        elif kinds[b["name"]] == "one-sided":
+            text += ": bounded on one side only (the band reaches an end of the range)"
         lines.append(text)
     return lines

@@ -25,6 +25,7 @@ import pandas as pd
 
 from orchestrator import __version__
 from orchestrator import config as cfg
+from orchestrator.bands import band_kinds
 from orchestrator.render import case_id
 
 # readable names of the case-file fields a campaign can vary (a campaign's own
@@ -453,14 +454,15 @@ def bands_table(bands: Mapping[str, Any], campaign: Mapping[str, Any], title: st
     """Each factor's band: the values at which the surfaces predict every target within
     its band, against the searched range."""
     rows, marks = [], []
+    kinds = band_kinds(bands)
+    words = {"none": "no consistent parameter set", "not identified": "not identified (the band spans the range)",
+             "one-sided": "on one side only (the band reaches an end of the range)", "identified": "identified"}
     for b in bands["factors"]:
-        if b["band_low"] is None:
-            band, verdict = "none", "no consistent parameter set"
-        else:
-            band = f"{fmt(b['band_low'], 4)} .. {fmt(b['band_high'], 4)}"
-            verdict = "not identified (the band spans the range)" if b["unidentified"] else "identified"
-        rows.append([factor_heading(b["name"], campaign), band, f"{fmt(b['low'], 4)} .. {fmt(b['high'], 4)}", verdict])
-        marks.append("flag" if b["unidentified"] or b["band_low"] is None else "ok")
+        kind = kinds[b["name"]]
+        band = "none" if kind == "none" else f"{fmt(b['band_low'], 4)} .. {fmt(b['band_high'], 4)}"
+        rows.append([factor_heading(b["name"], campaign), band, f"{fmt(b['low'], 4)} .. {fmt(b['high'], 4)}",
+                     words[kind]])
+        marks.append("ok" if kind == "identified" else "flag")
     sd = ", ".join(f"{response_heading(r)} {fmt(v, 4)}" for r, v in bands.get("sd", {}).items())
     half = ", ".join(f"{response_heading(r)} {fmt(lo, 3)} .. {fmt(hi, 3)}" for r, (lo, hi) in
                      bands.get("half_width", {}).items())

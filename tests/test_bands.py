@@ -39,6 +39,16 @@ def test_band_of_an_exact_plane_is_the_measured_sd_worked_by_hand():
     assert "not identified" in lines[1] and "not identified" not in lines[0]
 
 
+def test_a_band_at_an_end_of_the_range_is_one_sided():
+    # |100 + 10 c - 109| <= 2  <=>  c in [0.7, 1.1], cut at 1.0: reaches the high end
+    out = bands.parameter_bands(exact_plane(), [F1, F2], [(-1, 1), (-1, 1)], {"y": 109.0}, {"y": 2.0})
+    assert bands.band_kinds(out) == {"x1": "one-sided", "x2": "not identified"}
+    assert out["factors"][0]["band_high"] == pytest.approx(10.0)
+    assert "one side only" in bands.band_summary(out)[0]
+    inside = bands.parameter_bands(exact_plane(), [F1, F2], [(-1, 1), (-1, 1)], {"y": 105.0}, {"y": 2.0})
+    assert bands.band_kinds(inside)["x1"] == "identified"
+
+
 def test_a_target_out_of_reach_has_no_band():
     out = bands.parameter_bands(exact_plane(), [F1, F2], [(-1, 1), (-1, 1)], {"y": 200.0}, {"y": 2.0})
     assert out["consistent_points"] == 0

@@ -482,5 +482,9 @@ def test_answer_verdict_and_bands_open_the_report(tmp_path):
         expect = "none" if fb["band_low"] is None else f"{fmt(fb['band_low'], 4)} .. {fmt(fb['band_high'], 4)}"
         assert cell["band (consistent values)"] == expect
         assert ("not identified" in cell["identified by the targets"]) == fb["unidentified"]
+        kind = bands.band_kinds(b)[fb["name"]]
+        assert cell["identified by the targets"].startswith({"identified": "identified", "one-sided": "on one side",
+                                                              "not identified": "not identified",
+                                                              "none": "no consistent"}[kind])
     # the desirability maps of the optimum for every target carry the band
     assert "hatched" in html

@@ -90,12 +90,14 @@ def main() -> None:
 
     loaded = load_campaign(args.campaign)
     c = loaded.campaign
-    known = {}
-    for item in args.soil:
-        name, _, value = item.partition("=")
-        known[name.strip()] = float(value)
     case = cfg.case_from_dict(cfg.apply_overrides(loaded.base_case.model_dump(mode="json"), args.soil), "known soil")
     base = loaded.base_case.model_dump(mode="json")
+    # the known values as the validated case holds them
+    truth = case.model_dump(mode="json")
+    known = {}
+    for item in args.soil:
+        section, field = item.partition("=")[0].strip().split(".", 1)
+        known[f"{section}.{field}"] = truth[section][field]
 
     # 1. the known soil over fresh seeds
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))

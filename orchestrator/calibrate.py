@@ -32,6 +32,7 @@ from orchestrator.models import STAGES, RunRecord  # noqa: F401  (STAGES: re-exp
 from orchestrator.progress import CaseProgress
 from orchestrator.render import render_case, render_packing
 from orchestrator.store import Store
+from orchestrator.verdict import failed_verdicts, final_verdict  # noqa: F401  (re-exported)
 
 
 @dataclass(frozen=True)
@@ -610,26 +611,6 @@ def _verify_stage(loaded: LoadedCampaign, store: Store, options: RunOptions, con
                 "table": verification_table(optima, runs, c.responses, tolerance, intervals_at)}
 
     return _case_stage(store, loaded, options, console, stage, planned, key, True, analyse_verification)
-
-
-def failed_verdicts(table: list[dict[str, Any]], label: str) -> list[str]:
-    """The responses of optimum ``label`` whose verdict is not a pass (pure)."""
-    return [row["response"] for row in table if row["optimum"] == label and row.get("verdict") not in (None, "pass")]
-
-
-def final_verdict(out: dict[str, Any]) -> dict[str, Any]:
-    """The calibration's answer (pure): the all-targets optimum of the last round, its
-    verification rows and whether every response passed."""
-    if out.get("rounds"):
-        last = out["rounds"][-1]
-        label, optimum, verify = last["label"], last["optimum"], last["verify"]
-    else:
-        label, optimum, verify = "all", out["optimize"]["optima"]["all"], out["verify"]
-    rows = [row for row in verify["table"] if row["optimum"] == label]
-    return {"round": len(out.get("rounds") or []), "label": label, "parameters": optimum["optimum"]["natural"],
-            # the factors the screening fixed, at the values every run used
-            "fixed": dict((out.get("screening") or {}).get("fixed") or {}),
-            "rows": rows, "passed": bool(rows) and all(row.get("verdict") == "pass" for row in rows)}
 
 
 def local_box(factors: list[doe.Factor], bounds: list[tuple[float, float]], centre_natural: dict[str, float],

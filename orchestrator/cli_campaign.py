@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Optional
 
@@ -136,8 +137,10 @@ def status_cmd(campaign_file: Path = typer.Argument(..., help="Campaign file (TO
     table.add_column("stage")
     table.add_column("status")
     done = {s["name"]: s["status"] for s in st["stages"]}
-    rounds = sorted((s["name"] for s in st["stages"] if s["name"].startswith(("refine", "verify"))
-                     and s["name"] not in STAGES), key=lambda n: (int(n.lstrip("refinvy") or 0), n))
+    # refine1, verify1, refine2, ...: by round, the refinement before its verification
+    rounds = sorted((m for m in (re.fullmatch(r"(refine|verify)(\d+)", s["name"]) for s in st["stages"]) if m),
+                    key=lambda m: (int(m[2]), m[1] == "verify"))
+    rounds = [m[0] for m in rounds]
     # the refinement rounds as they are stored (refine1, verify1, ...), then the answer
     shown = [n for n in STAGES if n != "refine" and (n != "noise" or loaded.campaign.noise.seeds or n in done)]
     for name in (*shown, *rounds, "verdict"):

@@ -183,7 +183,8 @@ def make_figures(snap: Snapshot, fig_dir: Path) -> dict[str, Any]:
     fits = _refit(snap)
     opt = stage_result(snap, "optimize")
     if fits:
-        stored = (stage_result(snap, "surface") or {}).get("fits", {})
+        surface = stage_result(snap, "surface") or {}
+        stored = surface.get("fits", {})
         for r, fit in fits.items():
             name = f"pred_vs_actual_{r}.png"
             pr.predicted_vs_actual_figure(fit.y, fit.fitted, rax[r], fig_dir / name, fit.r2)
@@ -204,7 +205,7 @@ def make_figures(snap: Snapshot, fig_dir: Path) -> dict[str, Any]:
                 what = "both indices together" if label == "all" else f"{rax[rs[0]].name} alone"
                 # the targets' bands (as the optimize stage computed them) on the maps
                 band = {"targets": {r: targets[r] for r in rs}, "sd": campaign.get("response_sd") or {},
-                        "per_point": (stage_result(snap, "surface") or {}).get("per_point", 1)}
+                        "per_point": surface.get("per_point", 1)}
                 pr.desirability_maps_figure({r: fits[r] for r in rs}, goals, fax, o["optimum"]["coded"],
                                             o.get("bounds_coded") or bounds, o["optimum"]["natural"],
                                             f"Desirability for {what} (D at optimum = {o['desirability']:.3f})",

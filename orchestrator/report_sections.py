@@ -27,6 +27,7 @@ from orchestrator import __version__
 from orchestrator import config as cfg
 from orchestrator.bands import band_kinds
 from orchestrator.render import case_id
+from orchestrator.verdict import final_verdict
 
 # readable names of the case-file fields a campaign can vary (a campaign's own
 # ``label`` / ``unit`` win over these)
@@ -443,11 +444,8 @@ def answer(snap: Snapshot) -> dict[str, Any] | None:
     ver, opt = stage_result(snap, "verify"), stage_result(snap, "optimize")
     if ver is None or opt is None or "all" not in opt["optima"]:
         return None
-    rows = [r for r in ver["table"] if r["optimum"] == "all"]
-    fixed = (stage_result(snap, "screening") or {}).get("fixed") or {}
-    return {"rounds": [], "verdict": {"round": 0, "label": "all", "parameters": opt["optima"]["all"]["optimum"]["natural"],
-                                      "fixed": fixed,
-                                      "rows": rows, "passed": bool(rows) and all(r.get("verdict") == "pass" for r in rows)}}
+    return {"rounds": [], "verdict": final_verdict({"optimize": opt, "verify": ver, "rounds": [],
+                                                    "screening": stage_result(snap, "screening")})}
 
 
 def bands_table(bands: Mapping[str, Any], campaign: Mapping[str, Any], title: str) -> Table:

@@ -402,44 +402,6 @@ def test_every_dimensional_case_field_has_a_unit_in_the_bench_table():
 # --- the answer at the top: verdict, parameters, bands ----------------------------------------
 
 
-def _html_tables(html: str) -> list[list[dict[str, str]]]:
-    """Every <table> of the page as rows of {column header: cell text} (html.parser)."""
-    from html.parser import HTMLParser
-
-    class Tables(HTMLParser):
-        def __init__(self):
-            super().__init__()
-            self.tables, self.row, self.cell = [], None, None
-
-        def handle_starttag(self, tag, attrs):
-            if tag == "table":
-                self.tables.append({"head": [], "rows": []})
-            elif tag == "tr":
-                self.row = []
-            elif tag in ("td", "th"):
-                self.cell = ""
-
-        def handle_endtag(self, tag):
-            if tag in ("td", "th") and self.cell is not None:
-                self.row.append((tag, self.cell.strip()))
-                self.cell = None
-            elif tag == "tr" and self.row is not None:
-                t = self.tables[-1]
-                if all(kind == "th" for kind, _ in self.row):
-                    t["head"] = [text for _, text in self.row]
-                else:
-                    t["rows"].append([text for _, text in self.row])
-                self.row = None
-
-        def handle_data(self, data):
-            if self.cell is not None:
-                self.cell += data
-
-    parser = Tables()
-    parser.feed(html)
-    return [[dict(zip(t["head"], r)) for r in t["rows"]] for t in parser.tables]
-
-
 def test_answer_verdict_and_bands_open_the_report(tmp_path):
     """The bands the optimize stage now stores (computed here from the stored surface
     with a measured velocity SD), and the verdict of the optimum for every target,
@@ -466,8 +428,10 @@ def test_answer_verdict_and_bands_open_the_report(tmp_path):
     paths = write_report(path, tmp_path / "out")
     html = paths["html"].read_text()
     assert html.index("Verdict:") < html.index('id="bench"') and html.index("Parameter bands") < html.index('id="bench"')
-    tables = _html_tables(html)
-    verdict, params, band = tables[0], tables[1], tables[2]
+    tables = html_tables(html)
+    by_start = lambda prefix: next(rows for title, rows in tables.items() if title.startswith(prefix))  # noqa: E731
+    verdict, params = by_start("Verdict: "), tables["Calibrated parameters"]
+    band = tables["Parameter bands (response surfaces over the searched region)"]
     rows = [r for r in _stage("verify")["table"] if r["optimum"] == "all"]
     assert len(verdict) == len(rows)
     for cell, row in zip(verdict, rows):

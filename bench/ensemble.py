@@ -11,8 +11,14 @@ be judged run by run; it passes when, for every index, over the seeds (>= 8 each
   3 % of the baseline's mean;
 - the lever's SD is at most 1.25 x the baseline's.
 
+A lever that keeps the realisation (wave step, early stop, scheduling, or one that leaves
+the soil as it was, such as a shorter hold of a soil at rest) is judged run by run instead:
+on the seeds both studies ran, every index within 2 % of the baseline's. Both tests are
+reported when the seeds match, and ``passed`` says which one the lever passed.
+
 It also reports the cost: core seconds per run of each study (wall time x ranks) and
-their ratio. Prints JSON.
+their ratio (meaningful only when both studies ran on an otherwise idle machine). Prints
+JSON.
 """
 
 from __future__ import annotations
@@ -47,6 +53,28 @@ def ensemble_test(base: dict, lever: dict) -> dict:
             "verdict": "pass" if all(checks.values()) else "fail"}
 
 
+RUN_BY_RUN_PCT = 2.0
+
+
+def run_by_run_test(base_runs: list[dict], lever_runs: list[dict], index: str) -> dict:
+    """The largest relative difference of one index over the seeds both studies finished
+    (pure): the test of a lever that keeps the realisation."""
+    lever_by_seed = {r["seed"]: r for r in lever_runs if r.get("status") == "ok"}
+    diffs = []
+    for r in base_runs:
+        other = lever_by_seed.get(r["seed"])
+        if r.get("status") != "ok" or other is None:
+            continue
+        a, b = r["values"].get(index), other["values"].get(index)
+        if a is None or b is None or a == 0:
+            continue
+        diffs.append(abs(b / a - 1) * 100)
+    if not diffs:
+        return {"seeds": 0, "verdict": "no common seeds"}
+    worst = max(diffs)
+    return {"seeds": len(diffs), "largest_pct": worst, "verdict": "pass" if worst <= RUN_BY_RUN_PCT else "fail"}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("baseline", type=Path)
@@ -58,9 +86,13 @@ def main() -> None:
         print(f"warning: different seeds ({base['seeds']} vs {lever['seeds']})", file=sys.stderr)
     indices = args.index or list(DEFAULT_INDICES)
     tests = {name: ensemble_test(base["summary"][name], lever["summary"][name]) for name in indices}
+    run_by_run = {name: run_by_run_test(base["runs"], lever["runs"], name) for name in indices}
+    ensemble_pass = all(t["verdict"] == "pass" for t in tests.values())
+    run_by_run_pass = all(t["verdict"] == "pass" for t in run_by_run.values())
+    passed = [name for name, ok in (("run by run", run_by_run_pass), ("ensemble", ensemble_pass)) if ok]
     c0, c1 = base.get("core_seconds_per_run"), lever.get("core_seconds_per_run")
-    emit({"baseline": str(args.baseline), "lever": str(args.lever), "tests": tests,
-          "verdict": "pass" if all(t["verdict"] == "pass" for t in tests.values()) else "fail",
+    emit({"baseline": str(args.baseline), "lever": str(args.lever), "tests": tests, "run_by_run": run_by_run,
+          "verdict": "pass" if ensemble_pass else "fail", "passed": passed or ["none"],
           "core_seconds_per_run": [c0, c1], "cost_ratio": c1 / c0 if c0 and c1 else None})
 
 

@@ -35,6 +35,10 @@ TIME_STEP_WARN_FRACTION = 0.2
 #: (1 % at 0.21), first-peak amplitude -13 % (an amplitude is not an index).
 AUTO_FILL_FRACTION = 0.15
 AUTO_WAVE_FRACTION = 0.1
+#: m/s: the particles are inserted moving down at this speed (packing deck)
+INSERTION_SPEED = 0.5
+#: s of simulated time between the settled-soil checks of a fill with ``settled_speed``
+SETTLE_CHECK_INTERVAL = 5e-4
 #: Random close packing of monodisperse spheres: no fill can be denser.
 MAX_PACKING_FRACTION = 0.64
 #: Young's modulus above which LIGGGHTS (SI units) needs ``hard_particles yes``.
@@ -177,8 +181,12 @@ class Protocol(_Section):
     the Rayleigh time step of the smallest particle)."""
 
     fill_time_step: TimeStep = "auto"
-    #: fill and settle under gravity
+    #: fill and settle under gravity (the upper bound with ``settled_speed``)
     fill_duration: Duration = 0.05
+    #: m/s: end the fill once the soil is settled, when the particles' RMS speed
+    #: sqrt(2 KE / mass), checked every ``SETTLE_CHECK_INTERVAL`` of simulated time, falls
+    #: below this; None = always the whole ``fill_duration``
+    settled_speed: Real(gt=0, le=10.0) | None = None
     #: alpha = h1 / h, plate travel over soil height (the study's strain-controlled protocol)
     compression_ratio: Real(gt=0, lt=0.5) = 0.12
     #: Pa: compress until the plate stress reaches this instead (stress control: the
@@ -188,6 +196,12 @@ class Protocol(_Section):
     #: stress control only: the most plate travel / soil height allowed to reach it
     max_compression_ratio: Real(gt=0, lt=0.6) = 0.3
     plate_speed: Real(ge=1e-4, le=100.0) = 0.5
+    #: Pa: seat the plate first (as a testing machine seats its platen): from the approach
+    #: on, move at ``seating_speed`` until the plate stress reaches this, then at
+    #: ``plate_speed``. The plate's first millimetres only flatten the loose top of the fill;
+    #: None = the whole stroke at ``plate_speed``
+    seating_stress: Real(gt=0, le=1e9) | None = None
+    seating_speed: Real(ge=1e-4, le=100.0) = 2.0
     hold_duration: Duration = 0.005
     wave_time_step: TimeStep = 1e-7
     #: pre-trigger baseline recorded before the excitation starts
@@ -427,6 +441,12 @@ def physics_problems(case: Case) -> list[str]:
         out.append(f"protocol.record_length = {p.record_length:g} s is too short for the wave to cross "
                    f"box.length = {box.length:g} m at protocol.min_plausible_velocity = "
                    f"{p.min_plausible_velocity:g} m/s (needs >= {shortest:.3g} s)")
+    if p.settled_speed is not None and p.settled_speed >= INSERTION_SPEED:
+        out.append(f"protocol.settled_speed = {p.settled_speed:g} m/s must be below the insertion speed "
+                   f"{INSERTION_SPEED:g} m/s (the fill would end at its first check, before the particles land)")
+    if p.seating_stress is not None and p.plate_stress is not None and p.seating_stress >= p.plate_stress:
+        out.append(f"protocol.seating_stress = {p.seating_stress:g} Pa must be below protocol.plate_stress = "
+                   f"{p.plate_stress:g} Pa (seating is the start of the compression; a few % of it is typical)")
     return out
 
 
@@ -637,15 +657,20 @@ def factor_fields() -> list[str]:
 
 #: Sections and protocol fields that decide the packing (fill, settle, compression, hold).
 PACKING_SECTIONS = ("box", "particles", "soil", "steel", "pzt", "contacts")
-PACKING_PROTOCOL = ("fill_time_step", "fill_duration", "compression_ratio", "plate_stress", "max_compression_ratio",
-                    "plate_speed", "hold_duration")
+PACKING_PROTOCOL = ("fill_time_step", "fill_duration", "settled_speed", "compression_ratio", "plate_stress",
+                    "max_compression_ratio", "plate_speed", "seating_stress", "seating_speed", "hold_duration")
+#: protocol options added after cases were stored: when off (None) they are left out of
+#: the case id and the packing key, so those cases keep their ids
+OPTIONAL_PROTOCOL = ("settled_speed",)
 
 
 def packing_parameters(case: Case) -> dict[str, Any]:
     """What determines a compressed packing (the packing cache key hashes this)."""
     data = case.model_dump(mode="json")
     out = {k: data[k] for k in PACKING_SECTIONS}
-    out["protocol"] = {k: data["protocol"][k] for k in PACKING_PROTOCOL}
+    out["protocol"] = {k: data["protocol"][k] for k in PACKING_PROTOCOL
+                       if (data["protocol"]["seating_stress"] is not None or not k.startswith("seating_"))
+                       and not (k in OPTIONAL_PROTOCOL and data["protocol"][k] is None)}
     out["fill_time_step_used"] = fill_time_step(case)
     return out
 
@@ -663,4 +688,11 @@ def canonical_parameters(case: Case) -> dict[str, Any]:
     data.pop("templates", None)
     data.pop("execution", None)
     data.pop("name", None)
+    # without a seating phase its speed means nothing: the same physics, the same id (and
+    # the ids of cases from before the option existed)
+    if data["protocol"]["seating_stress"] is None:
+        del data["protocol"]["seating_stress"], data["protocol"]["seating_speed"]
+    for name in OPTIONAL_PROTOCOL:
+        if data["protocol"].get(name, 0) is None:
+            del data["protocol"][name]
     return data

@@ -137,6 +137,13 @@ def packing_report(reports: dict[str, dict[str, float]]) -> dict[str, float]:
     # stress control: the stress at the end of the stroke (the controlled one, before the hold)
     if "plate_stress" in reports.get("stroke", {}):
         out["stroke_plate_stress"] = reports["stroke"]["plate_stress"]
+    # a fill ended on a settled soil: when (steps from the start of the fill)
+    if "steps" in reports.get("fill", {}):
+        out["fill_steps"] = reports["fill"]["steps"]
+    # seating: where the plate went on at the plate speed
+    for key in ("plate_stress", "ratio"):
+        if key in reports.get("seated", {}):
+            out[f"seated_{key}"] = reports["seated"][key]
     return out
 
 

@@ -65,7 +65,9 @@ def sizes(case: "Case") -> Sizes:
     fill_dt_name = f"fill time step {dt_fill:g} s (protocol.fill_time_step)"
     wave_dt_name = f"wave time step {dt_wave:g} s (protocol.wave_time_step)"
     # the plate approach loop may, at worst, travel the whole wall height (render.py)
-    approach = math.ceil(case.box.height / (p.plate_speed * dt_fill))
+    # (at the seating speed when seated: the slower of the two bounds it)
+    slowest = p.plate_speed if p.seating_stress is None else min(p.plate_speed, p.seating_speed)
+    approach = math.ceil(case.box.height / (slowest * dt_fill))
     # stress control may travel up to max_compression_ratio
     ratio = p.compression_ratio if p.plate_stress is None else p.max_compression_ratio
     compress = _steps(ratio * case.box.height / p.plate_speed, dt_fill)

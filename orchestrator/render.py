@@ -173,6 +173,11 @@ def wave_meta(case: Case) -> dict[str, Any]:
     }
 
 
+def _approach_speed(p: cfg.Protocol) -> float:
+    """The plate's speed from its start to first contact (the seating speed if seated)."""
+    return p.plate_speed if p.seating_stress is None else p.seating_speed
+
+
 def deck_context(case: Case) -> dict[str, Any]:
     """All numbers and names the templates use (SI units)."""
     b, parts, p, exc = case.box, case.particles, case.protocol, case.excitation
@@ -183,7 +188,13 @@ def deck_context(case: Case) -> dict[str, Any]:
     period = 1.0 / exc.frequency
     n_exc = cfg.whole_steps(exc.cycles * period, dt_wave)
     n_record = round(p.record_length / dt_wave)
-    nchunk = 100
+    # steps between two checks of the plate force (and its averaging window): 100 at the
+    # default 0.5 m/s, fewer for a faster plate, so that it travels no further between
+    # checks and stops as close to a target stress (at 1 m/s with 100 steps the stress
+    # after the stroke scattered 1.76x more over seeds: docs/noise.md)
+    nchunk = max(10, min(100, round(100 * 0.5 / p.plate_speed)))
+    fill_steps = max(1, round(p.fill_duration / dt_fill))
+    check_steps = min(fill_steps, max(1, round(cfg.SETTLE_CHECK_INTERVAL / dt_fill)))
     vtk_every = max(1, round(case.output.vtk_interval / dt_fill))
     return {
         "asdem_version": __version__,
@@ -213,7 +224,12 @@ def deck_context(case: Case) -> dict[str, Any]:
             "density": case.soil.density,
             "volume_fraction": parts.volume_fraction if parts.count is None else None,
             "count": parts.count,
-            "steps": max(1, round(p.fill_duration / dt_fill)),
+            "steps": fill_steps,
+            # settled-soil end: checks of check_steps each, as many as fill_duration holds
+            "insertion_speed": cfg.INSERTION_SPEED,
+            "settled_speed": p.settled_speed,
+            "check_steps": check_steps,
+            "checks": math.ceil(fill_steps / check_steps),
             "max_radius": parts.max_radius,
         },
         "relax": {"dt": dt_fill, "steps": max(1, round(p.relax_duration / dt_fill)), "density": case.soil.density},
@@ -223,10 +239,13 @@ def deck_context(case: Case) -> dict[str, Any]:
             "target_force": None if p.plate_stress is None else p.plate_stress * b.thickness * b.length,
             "max_ratio": p.max_compression_ratio,
             "speed": p.plate_speed,
+            # seating: the plate force up to which the plate moves at the seating speed
+            "seating_force": None if p.seating_stress is None else p.seating_stress * b.thickness * b.length,
+            "seating_speed": p.seating_speed,
             "gap": 0.2 * parts.max_radius,
             "nchunk": nchunk,
             # enough approach chunks for the plate to travel the whole wall height
-            "max_chunks": math.ceil(b.height / (p.plate_speed * dt_fill * nchunk)) + 1,
+            "max_chunks": math.ceil(b.height / (_approach_speed(p) * dt_fill * nchunk)) + 1,
             "hold_steps": max(1, round(p.hold_duration / dt_fill)),
         },
         "wave": {

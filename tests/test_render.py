@@ -63,6 +63,9 @@ def test_smoke_case_id_matches_golden():
     data = smoke().model_dump(mode="json")
     for key in ("name", "templates", "execution", "indices"):
         data.pop(key, None)
+    # protocol options that are off (added after ids were stored) are not part of the id
+    for key in ("seating_stress", "seating_speed", "settled_speed"):
+        data["protocol"].pop(key)
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     assert hashlib.sha256(blob).hexdigest()[:16] == (GOLDEN / "case_id").read_text().strip()
 

@@ -659,18 +659,23 @@ def factor_fields() -> list[str]:
 PACKING_SECTIONS = ("box", "particles", "soil", "steel", "pzt", "contacts")
 PACKING_PROTOCOL = ("fill_time_step", "fill_duration", "settled_speed", "compression_ratio", "plate_stress",
                     "max_compression_ratio", "plate_speed", "seating_stress", "seating_speed", "hold_duration")
-#: protocol options added after cases were stored: when off (None) they are left out of
-#: the case id and the packing key, so those cases keep their ids
-OPTIONAL_PROTOCOL = ("settled_speed",)
+#: protocol options that may be off (None), each with the settings it alone uses
+OPTIONAL_PROTOCOL = {"settled_speed": (), "seating_stress": ("seating_speed",)}
+
+
+def _unused_protocol(protocol: dict[str, Any]) -> set[str]:
+    """The options that are off and the settings only they use: left out of the case id
+    and the packing key, so that the same physics keeps one id (and cases stored before an
+    option existed keep theirs)."""
+    return {key for name, uses in OPTIONAL_PROTOCOL.items() if protocol[name] is None for key in (name, *uses)}
 
 
 def packing_parameters(case: Case) -> dict[str, Any]:
     """What determines a compressed packing (the packing cache key hashes this)."""
     data = case.model_dump(mode="json")
     out = {k: data[k] for k in PACKING_SECTIONS}
-    out["protocol"] = {k: data["protocol"][k] for k in PACKING_PROTOCOL
-                       if (data["protocol"]["seating_stress"] is not None or not k.startswith("seating_"))
-                       and not (k in OPTIONAL_PROTOCOL and data["protocol"][k] is None)}
+    unused = _unused_protocol(data["protocol"])
+    out["protocol"] = {k: data["protocol"][k] for k in PACKING_PROTOCOL if k not in unused}
     out["fill_time_step_used"] = fill_time_step(case)
     return out
 
@@ -688,11 +693,6 @@ def canonical_parameters(case: Case) -> dict[str, Any]:
     data.pop("templates", None)
     data.pop("execution", None)
     data.pop("name", None)
-    # without a seating phase its speed means nothing: the same physics, the same id (and
-    # the ids of cases from before the option existed)
-    if data["protocol"]["seating_stress"] is None:
-        del data["protocol"]["seating_stress"], data["protocol"]["seating_speed"]
-    for name in OPTIONAL_PROTOCOL:
-        if data["protocol"].get(name, 0) is None:
-            del data["protocol"][name]
+    for key in _unused_protocol(data["protocol"]):
+        del data["protocol"][key]
     return data

@@ -49,7 +49,7 @@ def test_committed_cases_validate(path):
 
 
 def test_committed_cases_include_smoke_demo_paper():
-    assert {"smoke.toml", "demo.toml", "paper.toml"} <= {p.name for p in CASE_FILES}
+    assert {"smoke.toml", "demo.toml", "paper.toml", "study-bench.toml"} <= {p.name for p in CASE_FILES}
 
 
 # --- derived physics --------------------------------------------------------------------

@@ -357,3 +357,27 @@ def test_calibrate_dry_run_refuses_a_hostile_template(tmp_path, reuse):
         assert "Traceback" not in r.stderr
         assert not marker.exists()
         assert not (tmp_path / name / "c.sqlite").exists() and not (tmp_path / name / "c.runs").exists()
+
+
+# --- protocol options -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("speed, steps", [(0.1, 100), (0.5, 100), (1.0, 50), (2.0, 25), (20.0, 10)])
+def test_the_plate_force_is_checked_as_often_per_millimetre_at_any_speed(speed, steps):
+    """100 steps between checks at 0.5 m/s; a faster plate is checked more often (at least
+    every 10 steps), a slower one every 100."""
+    packing = render.render_case(smoke([f"protocol.plate_speed={speed}"])).files["in.packing"]
+    assert f"fix             fpavg all ave/time 1 {steps} {steps} f_plate[3]" in packing
+    assert f"label           approach\nrun             {steps}\n" in packing
+    stress = render.render_case(smoke([f"protocol.plate_speed={speed}", "protocol.plate_stress=1e5"])).files["in.packing"]
+    assert f"label           compress\nrun             {steps}\n" in stress
+
+
+def test_an_option_that_is_off_leaves_the_case_id_alone():
+    base = render.render_case(smoke()).case_id
+    # seating_speed means nothing without seating_stress: the same physics, the same id
+    assert render.render_case(smoke(["protocol.seating_speed=3.0"])).case_id == base
+    assert render.render_case(smoke(["protocol.seating_stress=1e4"])).case_id != base
+    assert render.render_case(smoke(["protocol.settled_speed=0.05"])).case_id != base
+    seated = render.render_case(smoke(["protocol.seating_stress=1e4"])).case_id
+    assert render.render_case(smoke(["protocol.seating_stress=1e4", "protocol.seating_speed=3.0"])).case_id != seated

@@ -53,4 +53,3 @@ def test_target_out_of_reach_fails_naming_the_limit(tmp_path):
     assert r.returncode == 3, r.stderr + r.stdout
     assert "protocol.max_compression_ratio" in r.stderr + r.stdout
     assert "Traceback" not in r.stderr
-

@@ -218,6 +218,11 @@ class Protocol(_Section):
     early_stop: bool = False
     early_stop_margin: Real(ge=0.5, le=20) = 2.0
 
+    @property
+    def approach_speed(self) -> float:
+        """The plate's speed from its start to first contact (and through the seating)."""
+        return self.plate_speed if self.seating_stress is None else self.seating_speed
+
 
 class Excitation(_Section):
     """Exciter wall displacement along the wave path (y).

@@ -64,13 +64,14 @@ def sizes(case: "Case") -> Sizes:
     dt_fill, dt_wave = case.fill_dt, case.wave_dt
     fill_dt_name = f"fill time step {dt_fill:g} s (protocol.fill_time_step)"
     wave_dt_name = f"wave time step {dt_wave:g} s (protocol.wave_time_step)"
-    # the plate approach loop may, at worst, travel the whole wall height (render.py)
-    # (at the seating speed when seated: the slower of the two bounds it)
-    slowest = p.plate_speed if p.seating_stress is None else min(p.plate_speed, p.seating_speed)
+    # the plate approach loop may, at worst, travel the whole wall height (render.py); the
+    # approach and a seating run at the approach speed, the rest at the plate speed: the
+    # slower of the two bounds both
+    slowest = min(p.plate_speed, p.approach_speed)
     approach = math.ceil(case.box.height / (slowest * dt_fill))
     # stress control may travel up to max_compression_ratio
     ratio = p.compression_ratio if p.plate_stress is None else p.max_compression_ratio
-    compress = _steps(ratio * case.box.height / p.plate_speed, dt_fill)
+    compress = _steps(ratio * case.box.height / slowest, dt_fill)
     runs = [
         (f"protocol.fill_duration = {p.fill_duration:g} s at the {fill_dt_name}", _steps(p.fill_duration, dt_fill)),
         (f"box.height = {case.box.height:g} m at protocol.plate_speed = {p.plate_speed:g} m/s "

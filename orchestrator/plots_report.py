@@ -327,6 +327,13 @@ def desirability_maps_figure(fits: Mapping[str, Any], goals: Sequence[Any], axes
 # --- verification -------------------------------------------------------------------------
 
 
+def _optimum_tick(label: str) -> str:
+    """An optimum's label as a two-line tick: "all" (, round k) reads "both"."""
+    if label == "all" or label.startswith("all,"):
+        label = "both" + label[len("all"):]
+    return label.replace(" alone", "\nalone").replace(", round", "\nround")
+
+
 def verification_figure(rows: Sequence[Mapping[str, Any]], responses: Mapping[str, Axis], path: str | Path) -> Path:
     """Per response, grouped bars of predicted / simulated / measured for each optimum."""
     resp = [r for r in responses if any(row["response"] == r for row in rows)]
@@ -351,9 +358,7 @@ def verification_figure(rows: Sequence[Mapping[str, Any]], responses: Mapping[st
             e = row.get("error_pct")
             if _finite(e) and _finite(row.get("simulated")):
                 ax.text(xi, row["simulated"] * a.scale, f"{e:.1f} %", ha="center", va="bottom", fontsize=8)
-        ax.set_xticks(x, [lb.replace("all", "both", 1).replace(" alone", "\nalone").replace(", round", "\nround")
-                          if lb == "all" or lb.startswith("all,") else lb.replace(" alone", "\nalone") for lb in labels],
-                      fontsize=8)
+        ax.set_xticks(x, [_optimum_tick(lb) for lb in labels], fontsize=8)
         ax.set_ylabel(a.label)
         ax.set_xlabel("optimised for")
         ax.set_title(f"{a.name} (numbers: error of simulated vs measured)", fontsize=9)

@@ -173,11 +173,6 @@ def wave_meta(case: Case) -> dict[str, Any]:
     }
 
 
-def _approach_speed(p: cfg.Protocol) -> float:
-    """The plate's speed from its start to first contact (the seating speed if seated)."""
-    return p.plate_speed if p.seating_stress is None else p.seating_speed
-
-
 def deck_context(case: Case) -> dict[str, Any]:
     """All numbers and names the templates use (SI units)."""
     b, parts, p, exc = case.box, case.particles, case.protocol, case.excitation
@@ -245,7 +240,7 @@ def deck_context(case: Case) -> dict[str, Any]:
             "gap": 0.2 * parts.max_radius,
             "nchunk": nchunk,
             # enough approach chunks for the plate to travel the whole wall height
-            "max_chunks": math.ceil(b.height / (_approach_speed(p) * dt_fill * nchunk)) + 1,
+            "max_chunks": math.ceil(b.height / (p.approach_speed * dt_fill * nchunk)) + 1,
             "hold_steps": max(1, round(p.hold_duration / dt_fill)),
         },
         "wave": {

@@ -26,12 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import emit  # noqa: E402
+from _common import REPO, emit  # noqa: E402
 
 DEFAULT_INDICES = ("velocity_threshold", "dominant_frequency", "plate_stress")
 MIN_SEEDS = 8
@@ -75,6 +76,34 @@ def run_by_run_test(base_runs: list[dict], lever_runs: list[dict], index: str) -
     return {"seeds": len(diffs), "largest_pct": worst, "verdict": "pass" if worst <= RUN_BY_RUN_PCT else "fail"}
 
 
+def compare(base: dict, lever: dict, indices: list[str] | None = None) -> dict:
+    """Both tests of a lever on two `asdem noise --json` results (pure)."""
+    indices = list(indices or DEFAULT_INDICES)
+    tests = {name: ensemble_test(base["summary"][name], lever["summary"][name]) for name in indices}
+    run_by_run = {name: run_by_run_test(base["runs"], lever["runs"], name) for name in indices}
+    ensemble_pass = all(t["verdict"] == "pass" for t in tests.values())
+    run_by_run_pass = all(t["verdict"] == "pass" for t in run_by_run.values())
+    passed = [name for name, ok in (("run by run", run_by_run_pass), ("ensemble", ensemble_pass)) if ok]
+    c0, c1 = base.get("core_seconds_per_run"), lever.get("core_seconds_per_run")
+    return {"tests": tests, "run_by_run": run_by_run, "verdict": "pass" if ensemble_pass else "fail",
+            "passed": passed or ["none"], "core_seconds_per_run": [c0, c1],
+            "cost_ratio": c1 / c0 if c0 and c1 else None}
+
+
+def noise_study(case: Path, seeds: int, first_seed: int, sets: list[str], workdir: Path,
+                jobs: int | None = None) -> dict:
+    """Run (or resume) `asdem noise` of ``case`` with ``--set`` overrides in ``workdir``;
+    its JSON result."""
+    out = workdir / "noise.json"
+    argv = [sys.executable, "-m", "orchestrator.cli", "noise", str(case), "--seeds", str(seeds),
+            "--first-seed", str(first_seed), "--workdir", str(workdir), "--json", str(out)]
+    argv += [a for s in sets for a in ("--set", s)]
+    if jobs:
+        argv += ["--jobs", str(jobs)]
+    subprocess.run(argv, cwd=REPO, check=True)
+    return json.loads(out.read_text())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("baseline", type=Path)
@@ -84,16 +113,7 @@ def main() -> None:
     base, lever = (json.loads(p.read_text()) for p in (args.baseline, args.lever))
     if base["seeds"] != lever["seeds"]:
         print(f"warning: different seeds ({base['seeds']} vs {lever['seeds']})", file=sys.stderr)
-    indices = args.index or list(DEFAULT_INDICES)
-    tests = {name: ensemble_test(base["summary"][name], lever["summary"][name]) for name in indices}
-    run_by_run = {name: run_by_run_test(base["runs"], lever["runs"], name) for name in indices}
-    ensemble_pass = all(t["verdict"] == "pass" for t in tests.values())
-    run_by_run_pass = all(t["verdict"] == "pass" for t in run_by_run.values())
-    passed = [name for name, ok in (("run by run", run_by_run_pass), ("ensemble", ensemble_pass)) if ok]
-    c0, c1 = base.get("core_seconds_per_run"), lever.get("core_seconds_per_run")
-    emit({"baseline": str(args.baseline), "lever": str(args.lever), "tests": tests, "run_by_run": run_by_run,
-          "verdict": "pass" if ensemble_pass else "fail", "passed": passed or ["none"],
-          "core_seconds_per_run": [c0, c1], "cost_ratio": c1 / c0 if c0 and c1 else None})
+    emit({"baseline": str(args.baseline), "lever": str(args.lever), **compare(base, lever, args.index)})
 
 
 if __name__ == "__main__":

@@ -1,79 +1,58 @@
 """Benchmark: the fill time step. A packing is chaotic: any change of the fill step gives
-another realisation of the same protocol, so the comparison is statistical. The same case
-is packed with N seeds at the "auto" fill step and at a finer one, every seed running all
-stages; the indices' means, scatter across seeds and the difference of the means (with
-its standard error) say whether the auto step moves the indices beyond the seed scatter.
+another realisation of the same protocol, so the comparison is an ensemble one. Two `asdem
+noise` studies of the same case on the same packing seeds, the "auto" fill step (15 % of
+the Rayleigh time step) and a finer one (default 3 %), every seed running every stage
+(the compression and the hold run at the fill step too), compared by bench/ensemble.py's
+test: means within 2 SE and 3 %, the SD not inflated by more than 25 %, over >= 8 seeds.
 
-Run: python bench/fillstep.py [--case cases/demo.toml] [--seeds 6] [--fine-fraction 0.03] [--jobs N]
+This is how the study's literal protocol (1e-8 s everywhere, bench/protocol.py) is shown
+ensemble-equivalent to asdem's auto fill step: a step at <= 3 % of the Rayleigh time is
+converged, and 1e-8 s is finer still.
+
+Run: python bench/fillstep.py [--case cases/demo.toml] [--seeds 8] [--first-seed 200001]
+     [--fine-fraction 0.03] [--set NAME=VALUE ...] [--baseline-workdir DIR] [--workdir runs/fillstep]
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import tempfile
-import time
+import sys
 from pathlib import Path
 
-from _common import CASES, emit
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from orchestrator import config as cfg
-from orchestrator.casedir import write_case_dir
-from orchestrator.config import load_case
-from orchestrator.executors.local import LocalExecutor
-from orchestrator.render import render_case
+from _common import CASES, REPO, emit  # noqa: E402
+from ensemble import compare, noise_study  # noqa: E402
 
-INDICES = ("velocity", "dominant_frequency", "plate_stress")
-
-
-def run_seeds(case_file: Path, work: Path, label: str, fill_step: str, seeds: int,
-              jobs: int | None) -> tuple[float, list[dict]]:
-    dirs = [write_case_dir(render_case(load_case(case_file, [f"particles.seed={s}", f"protocol.fill_time_step={fill_step}"])),
-                           work / f"{label}-seed{s}") for s in range(1, seeds + 1)]
-    rows: list[dict] = []
-
-    def finished(case_dir: Path, record, indices) -> None:
-        rows.append({"case": case_dir.name, "status": record.status,
-                     "velocity": (indices or {}).get("velocity"),
-                     "dominant_frequency": (indices or {}).get("dominant_frequency"),
-                     "plate_stress": record.packing.get("plate_stress"),
-                     "packing_s": record.stages[0].wall_time if record.stages else None})
-
-    start = time.perf_counter()
-    LocalExecutor(jobs=jobs).run(dirs, finished)
-    return time.perf_counter() - start, sorted(rows, key=lambda r: r["case"])
-
-
-def stats(rows: list[dict], key: str) -> dict:
-    values = [r[key] for r in rows if r["status"] == "ok" and r[key] is not None]
-    mean = statistics.fmean(values)
-    sd = statistics.stdev(values) if len(values) > 1 else float("nan")
-    return {"mean": mean, "sd": sd, "cv": sd / mean, "n": len(values)}
+from orchestrator import config as cfg  # noqa: E402
+from orchestrator.config import load_case  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=Path, default=CASES / "demo.toml")
-    ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--first-seed", type=int, default=200_001)
     ap.add_argument("--fine-fraction", type=float, default=0.03,
                     help="the finer fill step, as a fraction of the Rayleigh time step")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                    help="case override for both studies")
+    ap.add_argument("--baseline-workdir", type=Path, default=None,
+                    help="an auto-step study of the same case and seeds already run (reused)")
+    ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "fillstep")
     ap.add_argument("--jobs", type=int, default=None, help="concurrent cases (default: one per core)")
     args = ap.parse_args()
-    work = Path(tempfile.mkdtemp(prefix="asdem-fillstep-"))
-    base = load_case(args.case)
-    rayleigh = cfg.critical_time_step(base)
-    steps = {"auto": cfg.fill_time_step(base), "fine": float(f"{args.fine_fraction * rayleigh:.2g}")}
-    walls, rows = {}, {}
-    for label, dt in steps.items():
-        walls[label], rows[label] = run_seeds(args.case, work, label, repr(dt), args.seeds, args.jobs)
-    compare = {}
-    for key in INDICES:
-        a, f = stats(rows["auto"], key), stats(rows["fine"], key)
-        se = (a["sd"] ** 2 / a["n"] + f["sd"] ** 2 / f["n"]) ** 0.5
-        compare[key] = {"auto": a, "fine": f, "mean_rel_diff": (a["mean"] - f["mean"]) / f["mean"],
-                        "diff_over_standard_error": (a["mean"] - f["mean"]) / se if se else None}
-    emit({"benchmark": "fillstep", "case": str(args.case), "seeds": args.seeds, "rayleigh_time_step": rayleigh,
-          "fill_time_step": steps, "wall_s": walls, "compare": compare, "rows": rows, "workdir": str(work)})
+    base_case = load_case(args.case, args.sets)
+    rayleigh = cfg.critical_time_step(base_case)
+    steps = {"auto": cfg.fill_time_step(base_case), "fine": float(f"{args.fine_fraction * rayleigh:.2g}")}
+    auto = noise_study(args.case, args.seeds, args.first_seed, args.sets,
+                       args.baseline_workdir or args.workdir / "auto", args.jobs)
+    fine = noise_study(args.case, args.seeds, args.first_seed,
+                       [*args.sets, f"protocol.fill_time_step={steps['fine']!r}"], args.workdir / "fine", args.jobs)
+    emit({"benchmark": "fillstep", "case": str(args.case), "seeds": args.seeds, "first_seed": args.first_seed,
+          "set": args.sets, "rayleigh_time_step": rayleigh, "fill_time_step": steps,
+          "fill_step_fraction_of_rayleigh": {k: v / rayleigh for k, v in steps.items()},
+          **compare(auto, fine)})
 
 
 if __name__ == "__main__":

@@ -18,6 +18,13 @@ Configurations of the same design, run one after another in one sitting:
   seed for the whole design (the most sharing possible).
 - ``seed2``: ``fresh`` with packing seed 2: the protocol's own seed-to-seed scatter, the
   yardstick for any lever that changes the packing.
+- ``literal``: the study's literal protocol, every step at 1e-8 s (fill, compression and
+  hold too), its own packing per case, the whole record, one case at a time. Only
+  ``--literal-cases`` of the design's points run (in full: ~30 min each on the demo
+  bench); the design's cost is their mean times the design's runs, since every literal
+  case runs the same steps. Its fill is another realisation, so it is compared by cost
+  only; its ensemble equivalence comes from bench/fillstep.py (a fill step at 3 % of the
+  Rayleigh time against "auto"). ``--literal-json`` reuses an earlier measurement.
 
 For each configuration: wall time and speedup over ``study`` (target >= 20x), mean and
 largest relative difference of each index against ``study`` run by run (target <= 2 %),
@@ -27,21 +34,25 @@ hours here, so by default this runs the screening design (12 runs); --stage surf
 the Box-Behnken.
 
 Run: python bench/protocol.py [--stage screening|surface] [--configs study,fresh,fill,...]
+     python bench/protocol.py --configs literal --literal-cases 2 > literal.json
+     python bench/protocol.py --configs fresh,fill --literal-json literal.json
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import tempfile
 import time
 from pathlib import Path
 
 from _common import CASES, emit
+import pandas as pd
 from rich.console import Console
 
 from orchestrator import calibrate as pipeline
-from orchestrator.campaign import load_campaign
+from orchestrator.campaign import design_cases, load_campaign, screening_design
 from orchestrator.store import Store
 
 #: reuse: reuse_packings; jobs: local jobs (None: asdem's default); set: base-case
@@ -54,6 +65,11 @@ CONFIGS = {
     "compressed": {"reuse": "compressed"},
     "one_packing": {"reuse": "compressed", "campaign": ["packing_soil = []"]},
     "seed2": {"reuse": "none", "campaign": ["seeds = [2]"]},
+    # the study's literal protocol: the fill, the compression and the hold at 1e-8 s too;
+    # too slow for the whole design, so only --literal-cases of it run, in full
+    "literal": {"reuse": "none", "jobs": 1, "timeout": 86400,
+                "set": ["protocol.fill_time_step=1e-8", "protocol.wave_time_step=1e-8",
+                        "protocol.early_stop=false"]},
 }
 DEFAULT_CONFIGS = "study,fresh,fill,one_packing,seed2"
 INDICES = ("velocity", "dominant_frequency", "plate_stress")
@@ -67,6 +83,8 @@ def campaign_file(work: Path, name: str, conf: dict) -> Path:
     text = re.sub(r"^reuse_packings = .*$", lambda _: lines, text, flags=re.M)
     if conf.get("jobs"):
         text = text.replace('kind = "local"', f'kind = "local"\njobs = {conf["jobs"]}')
+    if conf.get("timeout"):
+        text = re.sub(r"^timeout = .*$", f"timeout = {conf['timeout']}", text, flags=re.M)
     path = work / name / "campaign.toml"
     path.parent.mkdir(parents=True)
     path.write_text(text)
@@ -88,6 +106,35 @@ def run(work: Path, name: str, stage: str) -> tuple[float, dict, dict]:
     rows = {(r.stage, r.run): {**{k: getattr(r, k) for k in INDICES}, "status": r.status}
             for r in table.itertuples()}
     return wall, rows, concluded
+
+
+def run_literal(work: Path, stage: str, n_cases: int, jobs: int) -> dict:
+    """Run the first ``n_cases`` of the stage's design under the literal protocol, in full,
+    ``jobs`` at a time; their wall times, and the design's estimated cost at one case at a
+    time (every literal case runs the same number of steps: the mean case times the runs)."""
+    conf = {**CONFIGS["literal"], "jobs": jobs}
+    loaded = load_campaign(campaign_file(work, "literal", conf), conf["set"])
+    if stage != "screening":
+        raise SystemExit("--literal-cases runs the screening design only")
+    planned = design_cases(loaded, "screening", screening_design(loaded.campaign))
+    # distinct design points (their soils' stiffness sets the stroke), on the first seed
+    chosen = [p for p in planned if p.replicate == 1][:n_cases]
+    start = time.perf_counter()
+    with Store(loaded.store_path) as store:
+        pipeline.run_stage_cases(loaded, store, "screening", chosen,
+                                 pipeline.RunOptions(live_progress=False), Console(stderr=True))
+        table = store.results_table()
+    wall = time.perf_counter() - start
+    cases = []
+    for p in chosen:
+        record = json.loads((pipeline.case_dir_for(loaded, p.case_id) / "run.json").read_text())
+        row = table[table.case_id == p.case_id].iloc[0]
+        cases.append({"run": p.run, "seed": p.seed, "status": record["status"], "wall_s": record["wall_time"],
+                      "stages_s": {s["deck"]: s["wall_time"] for s in record.get("stages", [])},
+                      **{k: (None if pd.isna(row[k]) else float(row[k])) for k in INDICES}})
+    mean_case = sum(c["wall_s"] for c in cases) / len(cases)
+    return {"cases": cases, "jobs": jobs, "wall_s": wall, "design_runs": len(planned),
+            "mean_case_s": mean_case, "design_estimate_s": mean_case * len(planned)}
 
 
 def rel_diff(a: dict, b: dict) -> dict:
@@ -135,15 +182,30 @@ def main() -> None:
     ap.add_argument("--configs", default=DEFAULT_CONFIGS,
                     help=f"comma-separated, from {', '.join(CONFIGS)} (default {DEFAULT_CONFIGS}); "
                          "comparisons are against study, else against fresh")
+    ap.add_argument("--literal-cases", type=int, default=2,
+                    help="with the literal configuration: how many of the design's runs to run in full (default 2)")
+    ap.add_argument("--literal-jobs", type=int, default=1,
+                    help="literal cases at a time (default 1, as the study)")
+    ap.add_argument("--literal-json", type=Path,
+                    help="a literal measurement printed by an earlier run: the speedups are taken against it")
     args = ap.parse_args()
     names = args.configs.split(",")
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         ap.error(f"unknown configuration(s) {', '.join(unknown)}: choose from {', '.join(CONFIGS)}")
+    work = Path(tempfile.mkdtemp(prefix="asdem-protocol-"))
+    literal = None
+    if "literal" in names:
+        names.remove("literal")
+        literal = run_literal(work, args.stage, args.literal_cases, args.literal_jobs)
+    elif args.literal_json:
+        literal = json.loads(args.literal_json.read_text())["literal"]
+    if not names:
+        emit({"benchmark": "protocol", "design": args.stage, "literal": literal, "workdir": str(work)})
+        return
     ref = "study" if "study" in names else "fresh"
     if ref not in names:
         ap.error("--configs must include study or fresh (the reference of the comparisons)")
-    work = Path(tempfile.mkdtemp(prefix="asdem-protocol-"))
     walls, rows, concl = {}, {}, {}
     for name in names:
         walls[name], rows[name], concl[name] = run(work, name, args.stage)
@@ -156,7 +218,12 @@ def main() -> None:
                               "screening_vs_reference": compare_conclusions(concl[n], concl[ref])}
                           for n in names if n != ref},
               "screening": concl, "workdir": str(work),
-              "targets": {"speedup": ">= 20 (vs study)", "index_difference": "<= 0.02 (vs study)"}}
+              "targets": {"speedup": ">= 20 (vs study)", "index_difference": "<= 0.02 (vs study)",
+                          "speedup_vs_literal": ">= 100"}}
+    if literal:
+        # the literal fill is another realisation: no run-by-run comparison, only the cost
+        result["literal"] = literal
+        result["speedup_vs_literal"] = {n: literal["design_estimate_s"] / w for n, w in walls.items()}
     emit(result)
 
 

@@ -35,7 +35,8 @@ TIME_STEP_WARN_FRACTION = 0.2
 #: (1 % at 0.21), first-peak amplitude -13 % (an amplitude is not an index).
 AUTO_FILL_FRACTION = 0.15
 AUTO_WAVE_FRACTION = 0.1
-#: m/s: the particles are inserted moving down at this speed (packing deck)
+#: m/s: the particles are inserted moving down at this speed (packing deck), unless
+#: ``protocol.insertion_speed`` says otherwise
 INSERTION_SPEED = 0.5
 #: s of simulated time between the settled-soil checks of a fill with ``settled_speed``
 SETTLE_CHECK_INTERVAL = 5e-4
@@ -187,6 +188,9 @@ class Protocol(_Section):
     #: sqrt(2 KE / mass), checked every ``SETTLE_CHECK_INTERVAL`` of simulated time, falls
     #: below this; None = always the whole ``fill_duration``
     settled_speed: Real(gt=0, le=10.0) | None = None
+    #: m/s: the particles' downward speed when inserted; a faster drop lands the top of
+    #: the fill sooner (and harder); None = ``INSERTION_SPEED``
+    insertion_speed: Real(ge=0.1, le=5.0) | None = None
     #: alpha = h1 / h, plate travel over soil height (the study's strain-controlled protocol)
     compression_ratio: Real(gt=0, lt=0.5) = 0.12
     #: Pa: compress until the plate stress reaches this instead (stress control: the
@@ -217,6 +221,11 @@ class Protocol(_Section):
     #: ``early_stop_margin`` gate lengths (``record_length`` stays the upper bound)
     early_stop: bool = False
     early_stop_margin: Real(ge=0.5, le=20) = 2.0
+
+    @property
+    def drop_speed(self) -> float:
+        """The particles' downward speed at insertion."""
+        return INSERTION_SPEED if self.insertion_speed is None else self.insertion_speed
 
     @property
     def approach_speed(self) -> float:
@@ -446,9 +455,10 @@ def physics_problems(case: Case) -> list[str]:
         out.append(f"protocol.record_length = {p.record_length:g} s is too short for the wave to cross "
                    f"box.length = {box.length:g} m at protocol.min_plausible_velocity = "
                    f"{p.min_plausible_velocity:g} m/s (needs >= {shortest:.3g} s)")
-    if p.settled_speed is not None and p.settled_speed >= INSERTION_SPEED:
-        out.append(f"protocol.settled_speed = {p.settled_speed:g} m/s must be below the insertion speed "
-                   f"{INSERTION_SPEED:g} m/s (the fill would end at its first check, before the particles land)")
+    if p.settled_speed is not None and p.settled_speed >= p.drop_speed:
+        given = "protocol.insertion_speed" if p.insertion_speed is not None else "the insertion speed"
+        out.append(f"protocol.settled_speed = {p.settled_speed:g} m/s must be below {given} "
+                   f"{p.drop_speed:g} m/s (the fill would end at its first check, before the particles land)")
     if p.seating_stress is not None and p.plate_stress is not None and p.seating_stress >= p.plate_stress:
         out.append(f"protocol.seating_stress = {p.seating_stress:g} Pa must be below protocol.plate_stress = "
                    f"{p.plate_stress:g} Pa (seating is the start of the compression; a few % of it is typical)")
@@ -662,10 +672,10 @@ def factor_fields() -> list[str]:
 
 #: Sections and protocol fields that decide the packing (fill, settle, compression, hold).
 PACKING_SECTIONS = ("box", "particles", "soil", "steel", "pzt", "contacts")
-PACKING_PROTOCOL = ("fill_time_step", "fill_duration", "settled_speed", "compression_ratio", "plate_stress",
+PACKING_PROTOCOL = ("fill_time_step", "fill_duration", "settled_speed", "insertion_speed", "compression_ratio", "plate_stress",
                     "max_compression_ratio", "plate_speed", "seating_stress", "seating_speed", "hold_duration")
 #: protocol options that may be off (None), each with the settings it alone uses
-OPTIONAL_PROTOCOL = {"settled_speed": (), "seating_stress": ("seating_speed",)}
+OPTIONAL_PROTOCOL = {"settled_speed": (), "insertion_speed": (), "seating_stress": ("seating_speed",)}
 
 
 def _unused_protocol(protocol: dict[str, Any]) -> set[str]:

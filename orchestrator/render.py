@@ -221,7 +221,7 @@ def deck_context(case: Case) -> dict[str, Any]:
             "count": parts.count,
             "steps": fill_steps,
             # settled-soil end: checks of check_steps each, as many as fill_duration holds
-            "insertion_speed": cfg.INSERTION_SPEED,
+            "insertion_speed": p.drop_speed,
             "settled_speed": p.settled_speed,
             "check_steps": check_steps,
             "checks": math.ceil(fill_steps / check_steps),

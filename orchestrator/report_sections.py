@@ -49,7 +49,7 @@ RESPONSE_NAMES = {
 PARAM_UNITS = {
     "height": "m", "length": "m", "thickness": "m", "radius": "m", "amplitude": "m",
     "shear_modulus": "Pa", "density": "kg/m3", "plate_speed": "m/s", "frequency": "Hz",
-    "seating_stress": "Pa", "seating_speed": "m/s", "settled_speed": "m/s",
+    "seating_stress": "Pa", "seating_speed": "m/s", "settled_speed": "m/s", "insertion_speed": "m/s",
     "fill_time_step": "s", "wave_time_step": "s", "fill_duration": "s", "hold_duration": "s", "relax_duration": "s",
     "baseline": "s", "record_length": "s", "sampling_interval": "s", "min_plausible_velocity": "m/s",
     "timeout": "s", "vtk_interval": "s", "vtk_wave_interval": "s",

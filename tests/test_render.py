@@ -64,7 +64,7 @@ def test_smoke_case_id_matches_golden():
     for key in ("name", "templates", "execution", "indices"):
         data.pop(key, None)
     # protocol options that are off (added after ids were stored) are not part of the id
-    for key in ("seating_stress", "seating_speed", "settled_speed"):
+    for key in ("seating_stress", "seating_speed", "settled_speed", "insertion_speed"):
         data["protocol"].pop(key)
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     assert hashlib.sha256(blob).hexdigest()[:16] == (GOLDEN / "case_id").read_text().strip()
@@ -379,5 +379,20 @@ def test_an_option_that_is_off_leaves_the_case_id_alone():
     assert render.render_case(smoke(["protocol.seating_speed=3.0"])).case_id == base
     assert render.render_case(smoke(["protocol.seating_stress=1e4"])).case_id != base
     assert render.render_case(smoke(["protocol.settled_speed=0.05"])).case_id != base
+    assert render.render_case(smoke(["protocol.insertion_speed=1.0"])).case_id != base
     seated = render.render_case(smoke(["protocol.seating_stress=1e4"])).case_id
     assert render.render_case(smoke(["protocol.seating_stress=1e4", "protocol.seating_speed=3.0"])).case_id != seated
+
+
+def test_the_insertion_speed_reaches_the_fill_and_bounds_the_settled_speed():
+    insert = "vel constant 0. 0. -{} region ins"
+    assert insert.format(0.5) in render.render_case(smoke()).files["in.packing"]
+    assert insert.format(1.5) in render.render_case(smoke(["protocol.insertion_speed=1.5"])).files["in.packing"]
+    # a settled speed must stay below the drop speed actually used, default or given
+    smoke(["protocol.insertion_speed=1.5", "protocol.settled_speed=0.8"])
+    with pytest.raises(ConfigError, match=r"protocol.settled_speed = 0.8 m/s must be below the insertion speed 0.5 m/s"):
+        smoke(["protocol.settled_speed=0.8"])
+    with pytest.raises(ConfigError, match=r"protocol.settled_speed = 1.2 m/s must be below protocol.insertion_speed 1 m/s"):
+        smoke(["protocol.insertion_speed=1", "protocol.settled_speed=1.2"])
+    with pytest.raises(ConfigError, match=r"protocol.insertion_speed"):
+        smoke(["protocol.insertion_speed=0.01"])

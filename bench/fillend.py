@@ -1,0 +1,85 @@
+"""Benchmark: the end of the fill, a fixed duration vs the state of the soil.
+
+    python bench/fillend.py [--case cases/demo.toml] [--settled-speed 0.05] [--seeds 16]
+        [--first-seed 200001] [--set NAME=VALUE ...] [--lever NAME=VALUE ...]
+        [--baseline-workdir DIR] [--workdir runs/fillend]
+
+Two `asdem noise` studies of the same case on the same packing seeds: the fill at its fixed
+``protocol.fill_duration`` (the baseline) and the fill that ends at the first check where
+the particles' RMS speed is below ``--settled-speed`` (``protocol.settled_speed``; the
+duration stays the upper bound). ``--lever`` adds further overrides to the lever's study
+only (an insertion lower in the box, say: ``--lever box.fill_height_fraction=0.6 --lever
+particles.count=5070``); ``--set`` applies to both.
+
+The settled fill stops the same trajectory earlier, at a soil that still moves a little,
+so it is another realisation of the packing, and it is judged as an ensemble
+(bench/ensemble.py: means within 2 SE and 3 %, SD not inflated by more than 25 %, over
+>= 8 seeds); the run-by-run figures are reported beside it. The cost: fill steps per run
+(from each run's packing report: they do not depend on the machine's load) and core
+seconds per run (meaningful only on an idle machine). A baseline study already run (same
+case, seeds and overrides, e.g. by `asdem noise`) is reused with ``--baseline-workdir``.
+JSON on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from _common import CASES, REPO, emit  # noqa: E402
+from ensemble import compare, noise_study  # noqa: E402
+
+
+def fill_steps(study: dict) -> list[int]:
+    """Each finished run's fill steps, from its packing report (run.json)."""
+    out = []
+    for run in study["runs"]:
+        path = Path(study["workdir"]) / "cases" / run["case_id"] / "run.json"
+        try:
+            steps = json.loads(path.read_text())["packing"].get("fill_steps")
+        except (OSError, KeyError, ValueError):
+            continue
+        if steps is not None:
+            out.append(int(steps))
+    return out
+
+
+def steps_summary(steps: list[int]) -> dict:
+    return {"mean": statistics.fmean(steps), "min": min(steps), "max": max(steps), "n": len(steps)} if steps else {}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", type=Path, default=CASES / "demo.toml")
+    ap.add_argument("--settled-speed", type=float, default=0.05, help="m/s (protocol.settled_speed of the lever)")
+    ap.add_argument("--seeds", type=int, default=16)
+    ap.add_argument("--first-seed", type=int, default=200_001)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                    help="case override for both studies")
+    ap.add_argument("--lever", action="append", default=[], metavar="NAME=VALUE",
+                    help="further case override for the lever's study only")
+    ap.add_argument("--baseline-workdir", type=Path, default=None)
+    ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "fillend")
+    ap.add_argument("--jobs", type=int, default=None)
+    args = ap.parse_args()
+
+    base_dir = args.baseline_workdir or args.workdir / "fixed"
+    base = noise_study(args.case, args.seeds, args.first_seed, args.sets, base_dir, args.jobs)
+    lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
+    lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
+    steps = {"fixed": fill_steps(base), "settled": fill_steps(lever)}
+    saved = (1 - statistics.fmean(steps["settled"]) / statistics.fmean(steps["fixed"])
+             if steps["fixed"] and steps["settled"] else None)
+    emit({"benchmark": "fillend", "case": str(args.case), "seeds": args.seeds, "first_seed": args.first_seed,
+          "set": args.sets, "lever": lever_sets, "baseline_workdir": str(base_dir),
+          "fill_steps": {k: steps_summary(v) for k, v in steps.items()}, "fill_steps_saved": saved,
+          **compare(base, lever)})
+
+
+if __name__ == "__main__":
+    main()

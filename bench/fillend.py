@@ -34,9 +34,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from _common import CASES, REPO, emit  # noqa: E402
 from ensemble import compare, noise_study  # noqa: E402
 
+from orchestrator import config as cfg  # noqa: E402
+from orchestrator.config import load_case  # noqa: E402
 
-def fill_steps(study: dict) -> list[int]:
-    """Each finished run's fill steps, from its packing report (run.json)."""
+
+def fill_steps(study: dict, fixed: int) -> list[int]:
+    """Each finished run's fill steps, from its packing report (run.json): a settled fill
+    reports where it ended; a fixed one runs its ``fixed`` steps."""
     out = []
     for run in study["runs"]:
         path = Path(study["workdir"]) / "cases" / run["case_id"] / "run.json"
@@ -44,8 +48,7 @@ def fill_steps(study: dict) -> list[int]:
             steps = json.loads(path.read_text())["packing"].get("fill_steps")
         except (OSError, KeyError, ValueError):
             continue
-        if steps is not None:
-            out.append(int(steps))
+        out.append(int(steps) if steps is not None else fixed)
     return out
 
 
@@ -72,7 +75,9 @@ def main() -> None:
     base = noise_study(args.case, args.seeds, args.first_seed, args.sets, base_dir, args.jobs)
     lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
     lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
-    steps = {"fixed": fill_steps(base), "settled": fill_steps(lever)}
+    case = load_case(args.case, args.sets)
+    fixed = max(1, round(case.protocol.fill_duration / cfg.fill_time_step(case)))
+    steps = {"fixed": fill_steps(base, fixed), "settled": fill_steps(lever, fixed)}
     saved = (1 - statistics.fmean(steps["settled"]) / statistics.fmean(steps["fixed"])
              if steps["fixed"] and steps["settled"] else None)
     emit({"benchmark": "fillend", "case": str(args.case), "seeds": args.seeds, "first_seed": args.first_seed,

@@ -1,0 +1,126 @@
+"""Wave-side settings judged on the same packings: rerun only the excited wave run of every
+finished case of an `asdem noise` study with changed wave settings (the excitation's
+amplitude, frequency or shape, the wave step, the record), from each case's own compressed
+packing.
+
+    python bench/rewave.py SOURCE_WORKDIR --set excitation.amplitude=3e-6 [--set ...]
+        [--workdir runs/rewave-NAME] [--jobs N]
+
+The packing is kept, so the comparison is run by run, seed by seed (bench/ensemble.py's
+run-by-run test and its ensemble test are both printed). An override that would change the
+packing deck is refused: that is another realisation and needs `asdem noise` and the
+ensemble test instead. The reference run is reused when its deck is unchanged (it does not
+depend on the excitation). Each case lands in WORKDIR/cases/ID as a normal case directory;
+finished ones are reused. JSON on stdout: the source's and the new values per seed, their
+summaries and the tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as futures
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from _common import REPO, emit  # noqa: E402
+from ensemble import compare  # noqa: E402
+
+from orchestrator import config as cfg  # noqa: E402
+from orchestrator import launch  # noqa: E402
+from orchestrator.casedir import read_case_json, read_run_record, write_case_dir, write_run_record  # noqa: E402
+from orchestrator.evaluate import evaluate  # noqa: E402
+from orchestrator.models import RunRecord  # noqa: E402
+from orchestrator.noise import index_values, summarize  # noqa: E402
+from orchestrator.render import render_case  # noqa: E402
+
+INDICES = ("velocity_threshold", "dominant_frequency", "whole_record_frequency", "plate_stress")
+#: what a new case takes from its source: the compressed packing and its reports
+FROM_SOURCE = ("packing.restart", "log.packing", "packing_report.json")
+
+
+def values_of(case_dir: Path, record: RunRecord) -> tuple[str, dict[str, float]]:
+    record, indices = evaluate(case_dir, record)
+    return record.status, index_values(indices, record.packing)
+
+
+def rewave(source: Path, sets: list[str], out: Path) -> dict:
+    """One source case with ``sets``: its new case directory run from the source's packing."""
+    meta = read_case_json(source)
+    data = cfg.apply_overrides(meta["parameters"], sets)
+    case = cfg.case_from_dict(data, f"{source.name} with {' '.join(sets)}")
+    deck = render_case(case)
+    if deck.files["in.packing"] != (source / "in.packing").read_text():
+        raise SystemExit(f"{' '.join(sets)} changes the packing deck of {source}: not a wave-side setting "
+                         "(run `asdem noise` with it and bench/ensemble.py's ensemble test instead)")
+    directory = out / "cases" / deck.case_id
+    record = read_run_record(directory)
+    if record is None or not record.ok:
+        write_case_dir(deck, directory)
+        for name in FROM_SOURCE:
+            if (source / name).exists():
+                shutil.copy2(source / name, directory / name)
+        ranks = int(meta.get("execution", {}).get("np", 1))
+        stages, start = [], time.monotonic()
+        reference_kept = deck.files["in.wave_reference"] == (source / "in.wave_reference").read_text()
+        if reference_kept:
+            shutil.copy2(source / "recv_reference.txt", directory / "recv_reference.txt")
+        for wave in ([] if reference_kept else ["in.wave_reference"]) + ["in.wave_excited"]:
+            result, _ = launch.run_stage(directory, wave, 3600.0, ranks, "mpirun")
+            stages.append(result)
+            if result.returncode != 0:
+                break
+        ok = all(s.returncode == 0 for s in stages)
+        source_record = read_run_record(source)
+        record = RunRecord(case_id=deck.case_id, status="ok" if ok else "failed",
+                           reason="finished (waves rerun from the source's packing)" if ok else "a wave run failed",
+                           wall_time=time.monotonic() - start, returncode=stages[-1].returncode,
+                           stages=stages, packing=source_record.packing if source_record else {})
+        write_run_record(directory, record)
+    status, values = values_of(directory, record)
+    return {"seed": int(meta["parameters"]["particles"]["seed"]), "case_id": deck.case_id, "status": status,
+            "wall_time": record.wall_time, "values": values}
+
+
+def as_study(runs: list[dict]) -> dict:
+    ok = [r for r in runs if r["status"] == "ok"]
+    return {"seeds": sorted(r["seed"] for r in runs), "runs": runs,
+            "summary": {k: summarize([r["values"][k] for r in ok]) for k in INDICES}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("source", type=Path, help="an `asdem noise` workdir (its cases/ID directories)")
+    ap.add_argument("--set", dest="sets", action="append", required=True, metavar="NAME=VALUE")
+    ap.add_argument("--workdir", type=Path, default=None)
+    ap.add_argument("--jobs", type=int, default=None, help="cases at a time (default: cores / ranks per case)")
+    args = ap.parse_args()
+    sources = []
+    for d in sorted((args.source / "cases").iterdir()):
+        record = read_run_record(d)
+        if record is not None and record.ok and (d / "packing.restart").exists():
+            sources.append((d, record))
+    if not sources:
+        raise SystemExit(f"{args.source}: no finished case with its packing.restart under cases/")
+    out = args.workdir or REPO / "runs" / f"rewave-{args.source.name}"
+    ranks = int(read_case_json(sources[0][0]).get("execution", {}).get("np", 1))
+    jobs = args.jobs or max(1, (os.cpu_count() or 1) // ranks)
+    base_runs = []
+    for d, record in sources:
+        status, values = values_of(d, record)
+        base_runs.append({"seed": int(read_case_json(d)["parameters"]["particles"]["seed"]), "case_id": d.name,
+                          "status": status, "wall_time": record.wall_time, "values": values})
+    with futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        new_runs = list(pool.map(lambda s: rewave(s[0], args.sets, out), sources))
+    base, new = as_study(base_runs), as_study(new_runs)
+    emit({"benchmark": "rewave", "source": str(args.source), "set": args.sets, "workdir": str(out),
+          "source_summary": base["summary"], "summary": new["summary"],
+          **compare(base, new, list(INDICES)), "runs": {"source": base_runs, "new": new_runs}})
+
+
+if __name__ == "__main__":
+    main()

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from orchestrator.errors import ConfigError
+from orchestrator.geometry import Disc, disc_problems
 from orchestrator.indices import IndexSettings
 
 # --- documented limits ------------------------------------------------------------------
@@ -246,10 +247,18 @@ class Excitation(_Section):
     frequency: Real(ge=1.0, le=1e8) = 40000.0
     cycles: Count(1, 20) = 1
     shape: Literal["sine", "smooth"] = "sine"
+    #: m: a disc transducer of this diameter in a steel end wall, centred across the
+    #: thickness at ``centre_height`` above the floor; None = the whole end wall moves
+    diameter: Length | None = None
+    centre_height: Length | None = None
 
 
 class Receiver(_Section):
     sampling_interval: StepSize = 1e-7
+    #: m: a disc transducer as for the exciter; the force is the disc's alone. None = the
+    #: whole end wall records
+    diameter: Length | None = None
+    centre_height: Length | None = None
 
 
 class Output(_Section):
@@ -462,6 +471,33 @@ def physics_problems(case: Case) -> list[str]:
     if p.seating_stress is not None and p.plate_stress is not None and p.seating_stress >= p.plate_stress:
         out.append(f"protocol.seating_stress = {p.seating_stress:g} Pa must be below protocol.plate_stress = "
                    f"{p.plate_stress:g} Pa (seating is the start of the compression; a few % of it is typical)")
+    out += transducer_problems(case)
+    return out
+
+
+def transducer_discs(case: Case) -> dict[str, Disc | None]:
+    """The exciter's and the receiver's disc (None: the whole end wall)."""
+    return {name: Disc(t.diameter, t.centre_height) if t.diameter is not None and t.centre_height is not None
+            else None for name, t in (("excitation", case.excitation), ("receiver", case.receiver))}
+
+
+def transducer_problems(case: Case) -> list[str]:
+    out = []
+    for name, t in (("excitation", case.excitation), ("receiver", case.receiver)):
+        if t.diameter is None and t.centre_height is not None:
+            out.append(f"{name}.centre_height = {t.centre_height:g} m needs {name}.diameter (a disc transducer); "
+                       "without it the whole end wall is the transducer")
+        elif t.diameter is not None and t.centre_height is None:
+            out.append(f"{name}.diameter = {t.diameter:g} m needs {name}.centre_height, the disc's centre "
+                       "in m above the floor")
+        elif t.diameter is not None:
+            d_min = 4 * case.particles.max_radius
+            if t.diameter < d_min:
+                out.append(f"{name}.diameter = {t.diameter:g} m is below two particle diameters ({d_min:g} m): "
+                           "too few particles would touch it")
+            for problem in disc_problems(case.box.thickness, case.box.height, Disc(t.diameter, t.centre_height)):
+                out.append(f"{name}.diameter = {t.diameter:g} m at {name}.centre_height = {t.centre_height:g} m "
+                           f"{problem}: the disc sits inside its end wall")
     return out
 
 
@@ -685,6 +721,18 @@ def _unused_protocol(protocol: dict[str, Any]) -> set[str]:
     return {key for name, uses in OPTIONAL_PROTOCOL.items() if protocol[name] is None for key in (name, *uses)}
 
 
+#: transducer fields that are off (None) for a whole end wall: out of the case id, so that
+#: cases stored before discs existed keep their ids
+TRANSDUCER_FIELDS = ("diameter", "centre_height")
+
+
+def _drop_whole_walls(data: dict[str, Any]) -> None:
+    for section in ("excitation", "receiver"):
+        for key in TRANSDUCER_FIELDS:
+            if data[section].get(key, 0) is None:
+                del data[section][key]
+
+
 def packing_parameters(case: Case) -> dict[str, Any]:
     """What determines a compressed packing (the packing cache key hashes this)."""
     data = case.model_dump(mode="json")
@@ -692,6 +740,10 @@ def packing_parameters(case: Case) -> dict[str, Any]:
     unused = _unused_protocol(data["protocol"])
     out["protocol"] = {k: data["protocol"][k] for k in PACKING_PROTOCOL if k not in unused}
     out["fill_time_step_used"] = fill_time_step(case)
+    # a disc transducer's steel frame touches the soil where a whole wall was pzt
+    discs = {name: list(disc) for name, disc in transducer_discs(case).items() if disc is not None}
+    if discs:
+        out["transducers"] = discs
     return out
 
 
@@ -710,4 +762,5 @@ def canonical_parameters(case: Case) -> dict[str, Any]:
     data.pop("name", None)
     for key in _unused_protocol(data["protocol"]):
         del data["protocol"][key]
+    _drop_whole_walls(data)
     return data

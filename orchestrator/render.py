@@ -324,8 +324,10 @@ def _render(env: jinja2.Environment, name: str, ctx: dict[str, Any], user_dir: s
 
 
 def _meshes(case: Case) -> dict[str, str]:
+    discs = cfg.transducer_discs(case)
     return {f"{MESH_DIR}/{name}": text
-            for name, text in bench_meshes(case.box.thickness, case.box.length, case.box.height).items()}
+            for name, text in bench_meshes(case.box.thickness, case.box.length, case.box.height,
+                                           discs["excitation"], discs["receiver"]).items()}
 
 
 def render_packing(case: Case, level: str = "fill", allow_shell: bool = False, *, ranks: int | None = None,

@@ -47,7 +47,7 @@ RESPONSE_NAMES = {
 }
 # SI unit of a case parameter by its key (bench table)
 PARAM_UNITS = {
-    "height": "m", "length": "m", "thickness": "m", "radius": "m", "amplitude": "m",
+    "height": "m", "length": "m", "thickness": "m", "radius": "m", "amplitude": "m", "diameter": "m", "centre_height": "m",
     "shear_modulus": "Pa", "density": "kg/m3", "plate_speed": "m/s", "frequency": "Hz",
     "seating_stress": "Pa", "seating_speed": "m/s", "settled_speed": "m/s", "insertion_speed": "m/s",
     "fill_time_step": "s", "wave_time_step": "s", "fill_duration": "s", "hold_duration": "s", "relax_duration": "s",

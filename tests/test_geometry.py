@@ -100,3 +100,43 @@ def test_normals_are_unit_and_perpendicular():
 def test_pure_and_deterministic():
     assert geometry.bench_meshes(T, L, H) == geometry.bench_meshes(T, L, H)
     assert geometry.bench_meshes(T, L, H) != geometry.bench_meshes(T, L, 0.08)
+
+
+def triangle_areas(v: np.ndarray) -> np.ndarray:
+    return 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+
+
+@pytest.mark.parametrize("disc", [geometry.Disc(0.010, 0.02), geometry.Disc(0.0145, 0.0085), geometry.Disc(0.004, 0.06)])
+def test_a_disc_transducer_and_its_frame_tile_the_end_wall(disc):
+    receiver = geometry.Disc(0.008, 0.015)
+    meshes = {k: parse(v) for k, v in geometry.bench_meshes(T, L, H, exciter=disc, receiver=receiver).items()}
+    for name, y, d in (("exciter.stl", 0.0, disc), ("receiver.stl", L, receiver)):
+        tri = meshes[name].vectors.astype(float)
+        assert np.allclose(tri[:, :, 1], y)
+        # the polygon has the disc's area: a force over it is the disc's pressure
+        assert triangle_areas(tri).sum() == pytest.approx(np.pi * d.diameter ** 2 / 4, rel=1e-6)
+        centre = tri.reshape(-1, 3).mean(axis=0)
+        assert centre[0] == pytest.approx(T / 2, rel=1e-6) and centre[2] == pytest.approx(d.centre_height, rel=1e-6)
+        # the frame (box triangles in that wall) with the disc covers the wall once: areas add
+        # up, every frame triangle lies inside the wall and outside the disc
+        box = meshes["box.stl"].vectors.astype(float)
+        frame = box[np.all(np.isclose(box[:, :, 1], y), axis=1)]
+        assert len(frame) > 0
+        assert triangle_areas(frame).sum() + triangle_areas(tri).sum() == pytest.approx(T * H, rel=1e-6)
+        assert frame[:, :, 0].min() >= -1e-9 and frame[:, :, 0].max() <= T * (1 + 1e-6)
+        assert frame[:, :, 2].min() >= -1e-9 and frame[:, :, 2].max() <= H * (1 + 1e-6)
+        g = frame.mean(axis=1)
+        assert (np.hypot(g[:, 0] - T / 2, g[:, 2] - d.centre_height) > 0.5 * d.diameter * np.cos(np.pi / 48)).all()
+
+
+def test_whole_walls_are_the_default_meshes():
+    assert geometry.bench_meshes(T, L, H) == geometry.bench_meshes(T, L, H, None, None)
+    assert len(parse(geometry.bench_meshes(T, L, H)["box.stl"]).vectors) == 6
+
+
+def test_a_disc_outside_its_wall_is_named_with_the_room_it_needs():
+    assert geometry.disc_problems(T, H, geometry.Disc(0.010, 0.02)) == []
+    wide = geometry.disc_problems(T, H, geometry.Disc(T, 0.02))
+    assert len(wide) == 1 and wide[0].startswith("needs a wall at least") and f"box.thickness = {T:g} m" in wide[0]
+    low = geometry.disc_problems(T, H, geometry.Disc(0.010, 0.004))
+    assert len(low) == 1 and "needs its centre between" in low[0]

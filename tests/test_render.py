@@ -66,6 +66,10 @@ def test_smoke_case_id_matches_golden():
     # protocol options that are off (added after ids were stored) are not part of the id
     for key in ("seating_stress", "seating_speed", "settled_speed", "insertion_speed"):
         data["protocol"].pop(key)
+    # so are the disc transducers' fields of a whole-wall bench
+    for section in ("excitation", "receiver"):
+        for key in ("diameter", "centre_height"):
+            assert data[section].pop(key) is None
     blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
     assert hashlib.sha256(blob).hexdigest()[:16] == (GOLDEN / "case_id").read_text().strip()
 
@@ -396,3 +400,32 @@ def test_the_insertion_speed_reaches_the_fill_and_bounds_the_settled_speed():
         smoke(["protocol.insertion_speed=1", "protocol.settled_speed=1.2"])
     with pytest.raises(ConfigError, match=r"protocol.insertion_speed"):
         smoke(["protocol.insertion_speed=0.01"])
+
+
+DISCS = ["excitation.diameter=0.008", "excitation.centre_height=0.008",
+         "receiver.diameter=0.006", "receiver.centre_height=0.007"]
+
+
+def test_disc_transducers_change_the_meshes_the_id_and_the_packing_key():
+    whole, discs = render.render_case(smoke()), render.render_case(smoke(DISCS))
+    assert discs.case_id != whole.case_id
+    assert discs.files["meshes/exciter.stl"] != whole.files["meshes/exciter.stl"]
+    assert discs.files["meshes/box.stl"] != whole.files["meshes/box.stl"]
+    # the steel frame touches the soil where the whole wall was pzt: another packing
+    assert cfg.packing_parameters(smoke(DISCS))["transducers"] == {"excitation": [0.008, 0.008],
+                                                                  "receiver": [0.006, 0.007]}
+    assert "transducers" not in cfg.packing_parameters(smoke())
+    assert render.render_packing(smoke(DISCS)).case_id != render.render_packing(smoke()).case_id
+
+
+@pytest.mark.parametrize("sets, message", [
+    (["excitation.diameter=0.008"], "excitation.diameter = 0.008 m needs excitation.centre_height"),
+    (["receiver.centre_height=0.01"], "receiver.centre_height = 0.01 m needs receiver.diameter"),
+    (["receiver.diameter=0.003", "receiver.centre_height=0.01"],
+     r"receiver.diameter = 0.003 m is below two particle diameters \(0.004 m\)"),
+    (["excitation.diameter=0.02", "excitation.centre_height=0.02"],
+     r"excitation.diameter = 0.02 m at excitation.centre_height = 0.02 m needs a wall at least"),
+])
+def test_a_disc_transducer_that_cannot_be_is_refused_naming_its_fields(sets, message):
+    with pytest.raises(ConfigError, match=message):
+        smoke(sets)

@@ -100,7 +100,8 @@ def noise_study(case: Path, seeds: int, first_seed: int, sets: list[str], workdi
     argv += [a for s in sets for a in ("--set", s)]
     if jobs:
         argv += ["--jobs", str(jobs)]
-    subprocess.run(argv, cwd=REPO, check=True)
+    # asdem's tables go to stderr: stdout is this benchmark's JSON
+    subprocess.run(argv, cwd=REPO, check=True, stdout=sys.stderr)
     return json.loads(out.read_text())
 
 

@@ -54,23 +54,23 @@ def variant(campaign: Path, workdir: Path, name: str, rounds: bool) -> Path:
     return path
 
 
-def calibrate(campaign: Path) -> float:
-    """Wall time of a whole ``asdem calibrate`` from an empty store."""
+def calibrate(campaign: Path) -> tuple[float, float]:
+    """Start (epoch s) and wall time of a whole ``asdem calibrate`` from an empty store."""
     loaded = load_campaign(campaign)
     if Path(loaded.store_path).exists():
         raise SystemExit(f"{loaded.store_path} exists: give an empty --workdir, the timing needs an empty store")
-    start = time.perf_counter()
+    epoch, start = time.time(), time.perf_counter()
     subprocess.run([sys.executable, "-m", "orchestrator.cli", "calibrate", str(campaign), "--no-report"],
                    cwd=REPO, check=True)
-    return time.perf_counter() - start
+    return epoch, time.perf_counter() - start
 
 
-def summary(campaign: Path, wall: float) -> dict:
+def summary(campaign: Path, epoch: float, wall: float) -> dict:
     loaded = load_campaign(campaign)
     ranks = loaded.campaign.executor.ranks_per_case
     with Store(loaded.store_path) as store:
         table = store.results_table()
-        stages = {s["name"]: s for s in store.stages()}
+        stages = {s["name"]: store.stage(s["name"]) for s in store.stages()}
     fills = 0.0
     packings = loaded.workdir / "packings"
     if packings.is_dir():
@@ -84,6 +84,8 @@ def summary(campaign: Path, wall: float) -> dict:
                 for row in (s.get("result") or {}).get("table", [])]
     return {
         "campaign": str(campaign), "wall_s": wall,
+        # when each stage was done, from the start (the store's finish times)
+        "stage_done_s": {name: s["finished_at"] - epoch for name, s in stages.items() if s.get("finished_at")},
         "runs": {str(k): int(v) for k, v in table.groupby("stage").size().items()},
         "not_ok": int((table["status"] != "ok").sum()),
         "core_seconds_cases": cases, "core_seconds_shared_fills": fills, "core_seconds": cases + fills,
@@ -104,7 +106,7 @@ def main() -> None:
     results = {}
     for name in ("baseline", "asdem"):
         path = variant(args.campaign, args.workdir, name, args.rounds)
-        results[name] = summary(path, calibrate(path))
+        results[name] = summary(path, *calibrate(path))
     a, b = results["asdem"], results["baseline"]
     se_ratio = {r: {f: b["screening"][r]["effect_std_errors"][f] / se
                     for f, se in a["screening"][r]["effect_std_errors"].items() if se}

@@ -91,6 +91,12 @@ def disc_problems(thickness: float, height: float, disc: Disc) -> list[str]:
     return out
 
 
+def _area(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    """Area of a triangle in the wall's (x, z) plane."""
+    (ux, uz), (vx, vz) = b - a, c - a
+    return 0.5 * abs(float(ux * vz - uz * vx))
+
+
 def _on_wall(points: np.ndarray, y: float) -> np.ndarray:
     return np.column_stack([points[:, 0], np.full(len(points), y), points[:, 1]])
 
@@ -120,15 +126,11 @@ def frame_triangles(thickness: float, height: float, y: float, disc: Disc) -> li
     centre = np.array([0.5 * t, disc.centre_height])
     apothem = float(np.linalg.norm(polygon[0] - centre)) * math.cos(math.pi / DISC_SIDES)
     keep = [s for s in tri.simplices if np.linalg.norm(points[s].mean(axis=0) - centre) >= apothem]
-    def area(a: int, b: int, c: int) -> float:
-        (ux, uz), (vx, vz) = points[b] - points[a], points[c] - points[a]
-        return 0.5 * abs(float(ux * vz - uz * vx))
-
-    covered = sum(area(*s) for s in keep)
-    hole = 0.5 * DISC_SIDES * float(np.linalg.norm(polygon[0] - centre)) ** 2 * math.sin(2 * math.pi / DISC_SIDES)
-    if not math.isclose(covered + hole, t * h, rel_tol=1e-9):
-        raise ValueError(f"the end wall's frame does not tile the wall around a disc of diameter {disc.diameter:g} m "
-                         f"at height {disc.centre_height:g} m")
+    covered = sum(_area(*points[s]) for s in keep)
+    # a bug, never an input: config.transducer_problems keeps every disc inside its wall
+    if not math.isclose(covered + math.pi * disc.diameter ** 2 / 4, t * h, rel_tol=1e-9):
+        raise AssertionError(f"the end wall's frame does not tile the wall around a disc of diameter "
+                             f"{disc.diameter:g} m at height {disc.centre_height:g} m")
     wall = _on_wall(points, y)
     return [(wall[a], wall[b], wall[c]) for a, b, c in keep]
 

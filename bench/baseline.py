@@ -24,13 +24,12 @@ import argparse
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import CASES, REPO, emit  # noqa: E402
-from recovery import dump_toml  # noqa: E402
+from recovery import campaign_copy  # noqa: E402
 
 from orchestrator.campaign import load_campaign  # noqa: E402
 from orchestrator.casedir import read_run_record  # noqa: E402
@@ -40,18 +39,13 @@ from orchestrator.store import Store  # noqa: E402
 def variant(campaign: Path, workdir: Path, name: str, rounds: bool) -> Path:
     """A copy of ``campaign`` in ``workdir`` (its store and runs there too): ``asdem`` as it
     is, ``baseline`` on one seed with a packing per case."""
-    data = tomllib.loads(campaign.read_text())
-    base = Path(data["base_case"])
-    data.update(name=name, base_case=str(base if base.is_absolute() else (campaign.parent / base).resolve()))
+    updates: dict = {"name": name}
     if name == "baseline":
-        data.update(reuse_packings="none", replicates=1)
-        data.pop("packing_soil", None)
-        data.pop("seeds", None)
+        updates.update(reuse_packings="none", replicates=1)
     if not rounds:
-        data.setdefault("refine", {})["max_rounds"] = 0
-    path = workdir / f"{name}.toml"
-    path.write_text(dump_toml(data))
-    return path
+        updates["refine"] = {"max_rounds": 0}
+    drop = ("packing_soil", "seeds") if name == "baseline" else ()
+    return campaign_copy(campaign, workdir / f"{name}.toml", updates, drop)
 
 
 def calibrate(campaign: Path) -> tuple[float, float]:

@@ -23,13 +23,12 @@ import json
 import math
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import CASES, REPO, emit  # noqa: E402
-from recovery import dump_toml  # noqa: E402
+from recovery import campaign_copy  # noqa: E402
 
 from orchestrator.campaign import load_campaign  # noqa: E402
 from orchestrator.casedir import read_run_record  # noqa: E402
@@ -82,15 +81,9 @@ def main() -> None:
     screening(args.campaign)
     shared = cost_and_effects(args.campaign)
 
-    data = tomllib.loads(args.campaign.read_text())
-    base = Path(data["base_case"])
-    data.update(name="independent", reuse_packings="none", replicates=args.independent_replicates,
-                base_case=str(base if base.is_absolute() else (args.campaign.parent / base).resolve()))
-    data.pop("packing_soil", None)
-    data.pop("seeds", None)
-    args.workdir.mkdir(parents=True, exist_ok=True)
-    copy = args.workdir / "independent.toml"
-    copy.write_text(dump_toml(data))
+    copy = campaign_copy(args.campaign, args.workdir / "independent.toml",
+                         {"name": "independent", "reuse_packings": "none", "replicates": args.independent_replicates},
+                         drop=("packing_soil", "seeds"))
     screening(copy)
     independent = cost_and_effects(copy)
 

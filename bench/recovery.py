@@ -74,6 +74,24 @@ def dump_toml(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def campaign_copy(campaign: Path, path: Path, updates: dict, drop: tuple[str, ...] = ()) -> Path:
+    """Write a copy of ``campaign`` to ``path``: its top-level ``updates`` applied, the
+    ``drop`` keys removed, and its base case made absolute (the copy lives elsewhere)."""
+    data = tomllib.loads(campaign.read_text())
+    base = Path(data["base_case"])
+    data["base_case"] = str(base if base.is_absolute() else (campaign.parent / base).resolve())
+    for key in drop:
+        data.pop(key, None)
+    for key, value in updates.items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(dump_toml(data))
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("campaign", type=Path)
@@ -118,16 +136,9 @@ def main() -> None:
     if args.use_campaign_targets:
         path = args.campaign
     else:
-        data = tomllib.loads(args.campaign.read_text())
-        data["name"] = "recovery"
-        data["base_case"] = str(loaded.path.parent / data["base_case"]) if not Path(data["base_case"]).is_absolute() \
-            else data["base_case"]
-        data["responses"] = {r: {"value": round(v["mean"], 6), "sd": round(v["se"] or 0.0, 6)}
-                             for r, v in simulated.items()}
-        data.pop("response_sd", None)
-        args.workdir.mkdir(parents=True, exist_ok=True)
-        path = args.workdir / "recovery.toml"
-        path.write_text(dump_toml(data))
+        responses = {r: {"value": round(v["mean"], 6), "sd": round(v["se"] or 0.0, 6)} for r, v in simulated.items()}
+        path = campaign_copy(args.campaign, args.workdir / "recovery.toml", {"name": "recovery", "responses": responses},
+                             drop=("response_sd",))
     target_campaign = load_campaign(path)
     result = pipeline.calibrate(target_campaign, pipeline.RunOptions(jobs=args.jobs, live_progress=False))
 

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import CASES, REPO, emit  # noqa: E402
 from ensemble import compare  # noqa: E402
-from recovery import dump_toml  # noqa: E402
+from recovery import campaign_copy  # noqa: E402
 from rich.console import Console  # noqa: E402
 
 from orchestrator import calibrate as pipeline  # noqa: E402
@@ -54,16 +54,8 @@ def far_corner(loaded) -> dict[str, float]:
 
 
 def variant(campaign: Path, workdir: Path, level: str) -> Path:
-    data = tomllib.loads(campaign.read_text())
-    base = Path(data["base_case"])
-    data.update(name=f"sharing-{level}", reuse_packings=level,
-                base_case=str(base if base.is_absolute() else (campaign.parent / base).resolve()))
-    if level == "none":
-        data.pop("packing_soil", None)
-    path = workdir / f"sharing-{level}.toml"
-    path.write_text(dump_toml(data))
-    return path
-
+    return campaign_copy(campaign, workdir / f"sharing-{level}.toml", {"name": f"sharing-{level}", "reuse_packings": level},
+                         drop=("packing_soil",) if level == "none" else ())
 
 def study(campaign: Path, point: dict[str, float], seeds: list[int]) -> dict:
     """The point at every seed through the campaign's planner and executor, as an `asdem

@@ -19,7 +19,7 @@ from _common import CASES, emit
 from orchestrator import config as cfg
 from orchestrator.casedir import write_case_dir
 from orchestrator.config import load_case
-from orchestrator.launch import run_case, run_stage
+from orchestrator.launch import run_case
 from orchestrator.render import render_case, render_packing
 from orchestrator.evaluate import case_indices
 

@@ -55,7 +55,7 @@ def calibrate(campaign: Path) -> tuple[float, float]:
         raise SystemExit(f"{loaded.store_path} exists: give an empty --workdir, the timing needs an empty store")
     epoch, start = time.time(), time.perf_counter()
     subprocess.run([sys.executable, "-m", "orchestrator.cli", "calibrate", str(campaign), "--no-report"],
-                   cwd=REPO, check=True)
+                   cwd=REPO, check=True, stdout=sys.stderr)  # asdem's tables: stdout is the JSON
     return epoch, time.perf_counter() - start
 
 

@@ -37,7 +37,7 @@ from orchestrator.store import Store  # noqa: E402
 
 def screening(campaign: Path) -> None:
     subprocess.run([sys.executable, "-m", "orchestrator.cli", "calibrate", str(campaign), "--until", "screening",
-                    "--no-report"], cwd=REPO, check=True)
+                    "--no-report"], cwd=REPO, check=True, stdout=sys.stderr)  # stdout is the JSON
 
 
 def _packing_seed(directory: Path) -> int | None:

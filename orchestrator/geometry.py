@@ -11,6 +11,7 @@ disc a regular polygon of the disc's area, the frame the rest of the wall, added
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 from typing import NamedTuple
@@ -158,11 +159,19 @@ def bench_meshes(thickness: float, length: float, height: float, exciter: Disc |
                  receiver: Disc | None = None) -> dict[str, str]:
     """File name -> STL text for every mesh of the bench; ``exciter`` and ``receiver``:
     disc transducers (None: the whole end wall)."""
+    return dict(_bench_meshes(thickness, length, height, exciter, receiver))
+
+
+@functools.lru_cache(maxsize=32)
+def _bench_meshes(thickness: float, length: float, height: float, exciter: Disc | None,
+                  receiver: Disc | None) -> tuple[tuple[str, str], ...]:
+    # every case of a campaign renders the same meshes twice (its packing and itself): a
+    # disc's frame is a triangulation, so it is made once per geometry
     exciter_text, exciter_frame = transducer(thickness, height, 0.0, "exciter", exciter)
     receiver_text, receiver_frame = transducer(thickness, height, length, "receiver", receiver)
-    return {
-        "box.stl": box_walls(thickness, length, height, exciter_frame + receiver_frame),
-        "exciter.stl": exciter_text,
-        "receiver.stl": receiver_text,
-        "plate.stl": plate(thickness, length),
-    }
+    return (
+        ("box.stl", box_walls(thickness, length, height, exciter_frame + receiver_frame)),
+        ("exciter.stl", exciter_text),
+        ("receiver.stl", receiver_text),
+        ("plate.stl", plate(thickness, length)),
+    )

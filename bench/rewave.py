@@ -9,7 +9,12 @@ packing.
 The packing is kept, so the comparison is run by run, seed by seed (bench/ensemble.py's
 run-by-run test and its ensemble test are both printed). An override that would change the
 packing deck is refused: that is another realisation and needs `asdem noise` and the
-ensemble test instead. The reference run is reused when its deck is unchanged (it does not
+ensemble test instead. The one exception is the damping (``--damping``): a restitution
+(``soil.restitution``, ``contacts.soil_steel.restitution``, ``contacts.soil_pzt.restitution``)
+sets only a force proportional to the contacts' relative speed, nothing in a soil at rest,
+so the kept packing is the same state under the new damping and only the waves see it (as a
+campaign with ``reuse_packings = "compressed"`` does). Its case directories keep the
+source's packing files; their case.json holds the new restitution. The reference run is reused when its deck is unchanged (it does not
 depend on the excitation). Each case lands in WORKDIR/cases/ID as a normal case directory;
 finished ones are reused. JSON on stdout: the source's and the new values per seed, their
 summaries and the tests.
@@ -48,15 +53,21 @@ def values_of(case_dir: Path, record: RunRecord) -> tuple[str, dict[str, float]]
     return record.status, index_values(indices, record.packing)
 
 
-def rewave(source: Path, sets: list[str], out: Path) -> dict:
+#: the fields --damping may change on a kept packing: forces proportional to the contacts'
+#: relative speed, none in a soil at rest
+DAMPING_FIELDS = ("soil.restitution", "contacts.soil_steel.restitution", "contacts.soil_pzt.restitution")
+
+
+def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> dict:
     """One source case with ``sets``: its new case directory run from the source's packing."""
     meta = read_case_json(source)
     data = cfg.apply_overrides(meta["parameters"], sets)
     case = cfg.case_from_dict(data, f"{source.name} with {' '.join(sets)}")
     deck = render_case(case)
-    if deck.files["in.packing"] != (source / "in.packing").read_text():
+    if not damping and deck.files["in.packing"] != (source / "in.packing").read_text():
         raise SystemExit(f"{' '.join(sets)} changes the packing deck of {source}: not a wave-side setting "
-                         "(run `asdem noise` with it and bench/ensemble.py's ensemble test instead)")
+                         "(run `asdem noise` with it and bench/ensemble.py's ensemble test instead; "
+                         "a restitution may be rerun on the kept packing with --damping)")
     directory = out / "cases" / deck.case_id
     record = read_run_record(directory)
     if record is None or not record.ok:
@@ -98,7 +109,14 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", required=True, metavar="NAME=VALUE")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--jobs", type=int, default=None, help="cases at a time (default: cores / ranks per case)")
+    ap.add_argument("--damping", action="store_true",
+                    help=f"the overrides are restitutions ({', '.join(DAMPING_FIELDS)}): rerun both wave runs "
+                         "on the kept packing with them")
     args = ap.parse_args()
+    if args.damping:
+        other = [s for s in args.sets if s.partition("=")[0].strip() not in DAMPING_FIELDS]
+        if other:
+            raise SystemExit(f"--damping takes only {', '.join(DAMPING_FIELDS)}; not {', '.join(other)}")
     sources = []
     for d in sorted((args.source / "cases").iterdir()):
         record = read_run_record(d)
@@ -115,9 +133,10 @@ def main() -> None:
         base_runs.append({"seed": int(read_case_json(d)["parameters"]["particles"]["seed"]), "case_id": d.name,
                           "status": status, "wall_time": record.wall_time, "values": values})
     with futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        new_runs = list(pool.map(lambda s: rewave(s[0], args.sets, out), sources))
+        new_runs = list(pool.map(lambda s: rewave(s[0], args.sets, out, args.damping), sources))
     base, new = as_study(base_runs), as_study(new_runs)
-    emit({"benchmark": "rewave", "source": str(args.source), "set": args.sets, "workdir": str(out),
+    emit({"benchmark": "rewave", "source": str(args.source), "set": args.sets, "damping": args.damping,
+          "workdir": str(out),
           "source_summary": base["summary"], "summary": new["summary"],
           **compare(base, new, list(INDICES)), "runs": {"source": base_runs, "new": new_runs}})
 

@@ -41,6 +41,14 @@ AUTO_WAVE_FRACTION = 0.1
 INSERTION_SPEED = 0.5
 #: s of simulated time between the settled-soil checks of a fill with ``settled_speed``
 SETTLE_CHECK_INTERVAL = 5e-4
+#: m of plate travel between two checks of the plate force (approach, seating, stroke to a
+#: stress). A travel, not a count of steps: the stop then overshoots alike at any fill step
+#: and any plate speed (with a count of 50 steps, a 5x finer fill step left the plate
+#: stress 5.4 % lower over 8 seeds: bench/fillstep.py). 27.5 um is the travel the demo's
+#: protocol was measured with (50 steps of 5.5e-7 s at 1 m/s), so its decks stand.
+PLATE_CHECK_TRAVEL = 27.5e-6
+#: fewest steps between two checks, whatever the travel (each check is a LIGGGHTS run)
+MIN_PLATE_CHECK_STEPS = 10
 #: Random close packing of monodisperse spheres: no fill can be denser.
 MAX_PACKING_FRACTION = 0.64
 #: Young's modulus above which LIGGGHTS (SI units) needs ``hard_particles yes``.

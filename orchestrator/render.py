@@ -173,6 +173,12 @@ def wave_meta(case: Case) -> dict[str, Any]:
     }
 
 
+def plate_check_steps(speed: float, dt_fill: float) -> int:
+    """Steps between two checks of the plate force: ``PLATE_CHECK_TRAVEL`` of travel at
+    ``speed``, at least ``MIN_PLATE_CHECK_STEPS``."""
+    return max(cfg.MIN_PLATE_CHECK_STEPS, round(cfg.PLATE_CHECK_TRAVEL / (speed * dt_fill)))
+
+
 def deck_context(case: Case) -> dict[str, Any]:
     """All numbers and names the templates use (SI units)."""
     b, parts, p, exc = case.box, case.particles, case.protocol, case.excitation
@@ -183,11 +189,11 @@ def deck_context(case: Case) -> dict[str, Any]:
     period = 1.0 / exc.frequency
     n_exc = cfg.whole_steps(exc.cycles * period, dt_wave)
     n_record = round(p.record_length / dt_wave)
-    # steps between two checks of the plate force (and its averaging window): 100 at the
-    # default 0.5 m/s, fewer for a faster plate, so that it travels no further between
-    # checks and stops as close to a target stress (at 1 m/s with 100 steps the stress
-    # after the stroke scattered 1.76x more over seeds: docs/noise.md)
-    nchunk = max(10, min(100, round(100 * 0.5 / p.plate_speed)))
+    # steps between two checks of the plate force (and its averaging window): as many as
+    # make the same plate travel at any speed and fill step, so that the stop overshoots
+    # alike (at 1 m/s with 100 steps the stress after the stroke scattered 1.76x more over
+    # seeds; at a 5x finer step with 50 it came out 5.4 % lower: docs/noise.md)
+    nchunk = plate_check_steps(p.plate_speed, dt_fill)
     fill_steps = max(1, round(p.fill_duration / dt_fill))
     check_steps = min(fill_steps, max(1, round(cfg.SETTLE_CHECK_INTERVAL / dt_fill)))
     vtk_every = max(1, round(case.output.vtk_interval / dt_fill))

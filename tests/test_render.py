@@ -366,15 +366,23 @@ def test_calibrate_dry_run_refuses_a_hostile_template(tmp_path, reuse):
 # --- protocol options -------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("speed, steps", [(0.1, 100), (0.5, 100), (1.0, 50), (2.0, 25), (20.0, 10)])
-def test_the_plate_force_is_checked_as_often_per_millimetre_at_any_speed(speed, steps):
-    """100 steps between checks at 0.5 m/s; a faster plate is checked more often (at least
-    every 10 steps), a slower one every 100."""
-    packing = render.render_case(smoke([f"protocol.plate_speed={speed}"])).files["in.packing"]
+@pytest.mark.parametrize("speed, dt, steps", [
+    (0.5, 5.5e-7, 100), (1.0, 5.5e-7, 50),   # the demo's known soil: its decks as measured
+    (1.0, 1.1e-7, 250), (1.0, 1e-8, 2750),   # a finer fill step: more steps, the same travel
+    (0.1, 9e-7, 306), (0.5, 9e-7, 61),       # a slow plate, the smoke bench's step
+    (20.0, 5.5e-7, 10),                      # so fast that the fewest steps rule
+])
+def test_the_plate_force_is_checked_every_same_travel(speed, dt, steps):
+    """The stop overshoots alike at any plate speed and fill step: the force is checked
+    every PLATE_CHECK_TRAVEL of travel (the demo's 50 steps of 5.5e-7 s at 1 m/s)."""
+    over = [f"protocol.plate_speed={speed}", f"protocol.fill_time_step={dt}"]
+    packing = render.render_case(smoke(over)).files["in.packing"]
     assert f"fix             fpavg all ave/time 1 {steps} {steps} f_plate[3]" in packing
     assert f"label           approach\nrun             {steps}\n" in packing
-    stress = render.render_case(smoke([f"protocol.plate_speed={speed}", "protocol.plate_stress=1e5"])).files["in.packing"]
+    stress = render.render_case(smoke(over + ["protocol.plate_stress=1e5"])).files["in.packing"]
     assert f"label           compress\nrun             {steps}\n" in stress
+    if steps > cfg.MIN_PLATE_CHECK_STEPS:
+        assert steps * speed * dt == pytest.approx(cfg.PLATE_CHECK_TRAVEL, rel=0.01)
 
 
 def test_an_option_that_is_off_leaves_the_case_id_alone():

@@ -185,6 +185,19 @@ class Contacts(_Section):
     soil_steel: ContactPair = ContactPair(restitution=0.5, friction=0.5, rolling_friction=0.05)
     soil_pzt: ContactPair = ContactPair(restitution=0.5, friction=0.4, rolling_friction=0.04)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _pairs_given_in_part_keep_their_defaults(cls, data: Any) -> Any:
+        # `[contacts.soil_steel] restitution = 0.9` (or --set contacts.soil_steel.restitution)
+        # changes that field only, as in every other section; unknown fields still fail
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        for name in ("soil_steel", "soil_pzt"):
+            if isinstance(data.get(name), dict):
+                data[name] = {**cls.model_fields[name].default.model_dump(), **data[name]}
+        return data
+
 
 class Protocol(_Section):
     """Times in seconds, speeds in m/s. Time steps may be "auto" (a documented fraction of

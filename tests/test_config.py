@@ -40,6 +40,19 @@ def test_defaults_are_the_study_values():
     assert c.output.vtk is False
 
 
+def test_a_contact_pair_given_in_part_keeps_its_other_defaults():
+    c = cfg.case_from_dict({"contacts": {"soil_steel": {"restitution": 0.9}, "soil_pzt": {"friction": 0.3}}})
+    ss, sp = c.contacts.soil_steel, c.contacts.soil_pzt
+    assert (ss.restitution, ss.friction, ss.rolling_friction) == (0.9, 0.5, 0.05)
+    assert (sp.restitution, sp.friction, sp.rolling_friction) == (0.5, 0.3, 0.04)
+    over = cfg.load_case(CASE_FILES[0], ["contacts.soil_pzt.restitution=0.95"])
+    assert (over.contacts.soil_pzt.restitution, over.contacts.soil_pzt.friction) == (0.95, 0.4)
+    # the same physics written out in full is the same case
+    full = cfg.case_from_dict({"contacts": {"soil_steel": {"restitution": 0.9, "friction": 0.5, "rolling_friction": 0.05}}})
+    assert full.contacts == cfg.case_from_dict({"contacts": {"soil_steel": {"restitution": 0.9}}}).contacts
+    assert "contacts.soil_steel.colour" in refused({"contacts": {"soil_steel": {"colour": 1}}})
+
+
 @pytest.mark.parametrize("path", CASE_FILES, ids=[p.name for p in CASE_FILES])
 def test_committed_cases_validate(path):
     case = cfg.load_case(path)

@@ -7,7 +7,8 @@ packing.
         [--workdir runs/rewave-NAME] [--jobs N]
 
 The packing is kept, so the comparison is run by run, seed by seed (bench/ensemble.py's
-run-by-run test and its ensemble test are both printed). An override that would change the
+run-by-run test and its ensemble test are both printed, and ``paired``: each index's mean
+change seed by seed with its 95 % CI). An override that would change the
 packing deck is refused: that is another realisation and needs `asdem noise` and the
 ensemble test instead. The one exception is the damping (``--damping``): a restitution
 (``soil.restitution``, ``contacts.soil_steel.restitution``, ``contacts.soil_pzt.restitution``)
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as futures
+import math
 import os
 import shutil
 import sys
@@ -32,7 +34,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import numpy as np  # noqa: E402
 from _common import REPO, emit  # noqa: E402
+from scipy import stats  # noqa: E402
 from ensemble import compare  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
@@ -97,6 +101,21 @@ def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> d
             "wall_time": record.wall_time, "values": values}
 
 
+def paired_change(base_runs: list[dict], new_runs: list[dict], index: str, alpha: float = 0.05) -> dict:
+    """The change of ``index`` seed by seed on the same packings: each seed's new / source
+    - 1 is one measurement; their mean with its t confidence interval (in %) (pure)."""
+    source = {r["seed"]: r for r in base_runs if r["status"] == "ok"}
+    changes = {r["seed"]: r["values"][index] / source[r["seed"]]["values"][index] - 1.0
+               for r in new_runs if r["status"] == "ok" and r["seed"] in source
+               and r["values"].get(index) and source[r["seed"]]["values"].get(index)}
+    x = np.array(list(changes.values()))
+    half = float(stats.t.ppf(1 - alpha / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else None
+    mean = float(x.mean()) if x.size else None
+    return {"seeds": x.size, "mean_pct": None if mean is None else 100 * mean,
+            "ci_pct": None if half is None else [100 * (mean - half), 100 * (mean + half)],
+            "each_pct": {seed: 100 * c for seed, c in sorted(changes.items())}}
+
+
 def as_study(runs: list[dict]) -> dict:
     ok = [r for r in runs if r["status"] == "ok"]
     return {"seeds": sorted(r["seed"] for r in runs), "runs": runs,
@@ -138,6 +157,7 @@ def main() -> None:
     emit({"benchmark": "rewave", "source": str(args.source), "set": args.sets, "damping": args.damping,
           "workdir": str(out),
           "source_summary": base["summary"], "summary": new["summary"],
+          "paired": {k: paired_change(base_runs, new_runs, k) for k in INDICES},
           **compare(base, new, list(INDICES)), "runs": {"source": base_runs, "new": new_runs}})
 
 

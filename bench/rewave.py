@@ -15,8 +15,9 @@ ensemble test instead. The one exception is the damping (``--damping``): a resti
 sets only a force proportional to the contacts' relative speed, nothing in a soil at rest,
 so the kept packing is the same state under the new damping and only the waves see it (as a
 campaign with ``reuse_packings = "compressed"`` does). Its case directories keep the
-source's packing files; their case.json holds the new restitution. The reference run is reused when its deck is unchanged (it does not
-depend on the excitation). Each case lands in WORKDIR/cases/ID as a normal case directory;
+source's packing files; their case.json holds the new restitution. The reference run is
+reused when its deck is unchanged (it does not depend on the excitation). Each case lands
+in WORKDIR/cases/ID as a normal case directory;
 finished ones are reused. JSON on stdout: the source's and the new values per seed, their
 summaries and the tests.
 """

@@ -589,9 +589,9 @@ def _verify_stage(loaded: LoadedCampaign, store: Store, options: RunOptions, con
     responses = list(c.responses)
     labels = list(optima)
     points = [{**fixed, **optima[label]["optimum"]["natural"]} for label in labels]
-    planned = point_cases(loaded, stage, points, seeds=seeds)
+    planned = point_cases(loaded, stage, points, seeds=seeds, own_packings=c.verify.packings == "own")
     tolerance = {r: c.verify.tolerance(r) for r in responses}
-    criterion = {"seeds": seeds, "tolerance_pct": tolerance, "targets": c.responses,
+    criterion = {"seeds": seeds, "tolerance_pct": tolerance, "targets": c.responses, "packings": c.verify.packings,
                  "rule": "pass when |mean of the runs - measured| / measured x 100 <= tolerance_pct"}
     key = inputs_hash(stage, [p.result_key for p in planned], c.responses, criterion)
     if not options.dry_run and _stage_done(store, stage, key) is None:

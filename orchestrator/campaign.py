@@ -146,6 +146,11 @@ class Verify(_Section):
     seeds: list[cfg.Count(0, cfg.MAX_SEED)] | None = None
     #: % of the measured target, one number for every response or one per response
     tolerance_pct: cfg.Real(gt=0, le=100) | dict[str, cfg.Real(gt=0, le=100)] = 5.0
+    #: "own": every verification run fills and compresses its own packing with the
+    #: optimum's soil, whatever the design shared, so the verdict does not rest on shared
+    #: fills (at the demo design's far corner they moved the first-wave frequency -2.2 %
+    #: over 16 seeds: bench/sharing.py); "shared": as the design (``reuse_packings``)
+    packings: Literal["own", "shared"] = "own"
 
     def tolerance(self, response: str) -> float:
         t = self.tolerance_pct
@@ -471,8 +476,8 @@ def packing_case(loaded: LoadedCampaign, case: cfg.Case) -> cfg.Case:
 
 
 def _planned(loaded: LoadedCampaign, stage: str, run: int, replicate: int, seed: int, coded: dict[str, float],
-             natural: dict[str, float], case: cfg.Case) -> PlannedCase:
-    level = loaded.campaign.reuse_packings
+             natural: dict[str, float], case: cfg.Case, own_packing: bool = False) -> PlannedCase:
+    level = "none" if own_packing else loaded.campaign.reuse_packings
     ranks, build = loaded.campaign.executor.ranks_per_case, loaded.liggghts_build
     key = (render_packing(packing_case(loaded, case), level, allow_shell=loaded.allow_shell, ranks=ranks,
                           build=build).case_id if level != "none" else None)
@@ -508,16 +513,17 @@ def design_cases(loaded: LoadedCampaign, stage: str, design: Design,
 
 
 def point_cases(loaded: LoadedCampaign, stage: str, points: list[dict[str, float]],
-                seeds: list[int] | None = None) -> list[PlannedCase]:
+                seeds: list[int] | None = None, own_packings: bool = False) -> list[PlannedCase]:
     """Cases at given natural factor values, at each of ``seeds`` (default: the replicate
-    seeds; the verification gives its fresh ones)."""
+    seeds; the verification gives its fresh ones); with ``own_packings`` each makes its
+    own packing, whatever ``reuse_packings`` says."""
     out = []
     specs = {f.name: f for f in loaded.campaign.factors}
     for i, values in enumerate(points, start=1):
         coded = {n: (v - specs[n].mid) / (0.5 * (specs[n].high - specs[n].low)) for n, v in values.items() if n in specs}
         for r, seed in enumerate(seeds or loaded.campaign.replicate_seeds, start=1):
             case = case_at(loaded.base_data, {**values, "particles.seed": seed}, f"{stage} point {i} replicate {r}")
-            out.append(_planned(loaded, stage, i, r, seed, coded, dict(values), case))
+            out.append(_planned(loaded, stage, i, r, seed, coded, dict(values), case, own_packings))
     return out
 
 

@@ -450,6 +450,26 @@ def test_the_documented_campaign_defaults_are_the_schema_defaults():
     assert {"reuse_packings", "packing_soil", "alpha", "replicates"} <= set(checked)
 
 
+@pytest.mark.parametrize("packings, verify_fills", [("own", 0), ("shared", 3)])
+def test_verification_runs_make_their_own_packings_unless_told_to_share(tmp_path, fake, packings, verify_fills):
+    """With common random numbers the design shares its fills; the verdict's fresh seeds
+    fill and compress their own packings at the optimum's soil unless [verify] packings
+    = "shared" (then one shared fill per fresh seed, as the design)."""
+    extra = f'replicates = 2\npacking_soil = []\n[verify]\npackings = "{packings}"\n[refine]\nmax_rounds = 0'
+    loaded = load_campaign(write_campaign(tmp_path, extra=extra))
+    pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="surface"))
+    design_fills, design_runs = len(fake.packings), len(fake.ran)
+    out = pipeline.calibrate(loaded, pipeline.RunOptions(live_progress=False, until="verify"))
+    assert design_fills >= 2  # shared: one per design seed (and per repeated centre point)
+    assert len(fake.packings) - design_fills == verify_fills
+    verify_ids = fake.ran[design_runs:]
+    assert len(verify_ids) == 3 * len(loaded.campaign.verify_seeds)  # 3 optima x 3 fresh seeds
+    for case_id in verify_ids:
+        meta = casedir.read_case_json(loaded.workdir / "cases" / case_id)
+        assert bool(meta.get("shared_packing")) == (packings == "shared")
+    assert out["verify"]["criterion"]["packings"] == packings
+
+
 def test_seeds_are_blocks_only_when_every_point_of_a_seed_shares_one_packing(tmp_path):
     from orchestrator.campaign import design_cases
     from orchestrator.design import plackett_burman

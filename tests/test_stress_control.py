@@ -37,8 +37,8 @@ def test_plate_stops_at_the_target_stress(tmp_path, target):
     r, result = asdem_run(tmp_path, f"protocol.plate_stress={target}")
     assert r.returncode == 0, r.stderr + r.stdout
     rep = packing_report(tmp_path / "case")
-    # the plate force (averaged over 100 steps, a 45 um stroke here) is judged after each
-    # chunk: the stroke ends on the first chunk at or above the target
+    # the plate force (averaged over each 27.5 um of travel, 61 steps here) is judged after
+    # each chunk: the stroke ends on the first chunk at or above the target
     assert target <= rep["stroke_plate_stress"] <= 1.3 * target, rep
     # the hold keeps the plate still and the held stress is what is reported with the
     # result (the tiny micro bench relaxes a lot during its hold; the demo bench kept

@@ -100,14 +100,18 @@ def test_pipeline_finds_the_factors_that_matter_and_hits_the_targets(tmp_path, f
     # verified on 3 fresh seeds each
     assert len(fake.ran) == 12 + 17 + 3 * 3
     # shared packings: each made once, one per distinct (seed, friction, rolling friction,
-    # restitution): the soil fields the packing is made with (campaign.packing_soil)
+    # restitution) of the designs: the soil fields the packing is made with
+    # (campaign.packing_soil); the verification runs make their own ([verify] packings)
     with Store(loaded.store_path) as store:
         params = [json.loads(store.conn.execute("SELECT parameters FROM cases WHERE case_id = ?",
                                                 (p["case_id"],)).fetchone()[0])
-                  for stage in ("screening", "surface", "verify") for p in store.design_points(stage)]
+                  for stage in ("screening", "surface") for p in store.design_points(stage)]
+        verify_ids = [p["case_id"] for p in store.design_points("verify")]
     distinct = {(p["particles"]["seed"], p["soil"]["friction"], p["soil"]["rolling_friction"], p["soil"]["restitution"])
                 for p in params}
     assert len(fake.packings) == len(set(fake.packings)) == len(distinct)
+    assert len(verify_ids) == 9 and not any(casedir.read_case_json(loaded.workdir / "cases" / i).get("shared_packing")
+                                            for i in verify_ids)
     both = {r["response"]: r for r in out["verify"]["table"] if r["optimum"] == "all"}
     assert both["velocity"]["error_pct"] < 1.0
     assert both["dominant_frequency"]["error_pct"] < 1.0

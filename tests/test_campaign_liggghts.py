@@ -18,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from orchestrator.casedir import read_case_json
 from orchestrator.store import Store
 
 pytestmark = pytest.mark.liggghts
@@ -227,10 +228,14 @@ def test_whole_pipeline_with_shared_seeds_on_real_liggghts(tmp_path):
     assert any(row["source"] == "Block" for row in anova), anova
     # surfaces on the means of each point's 2 seeds
     assert stages["surface"]["per_point"] == 2
-    # one fill per seed: the 2 design seeds, the 2 of the second centre point, 2 fresh ones
-    # for the verification and 2 for the refinement round's (the local design reuses 1, 2)
+    # one shared fill per design seed: the 2 design seeds and the 2 of the second centre
+    # point (the refinement round's local design reuses 1, 2); the verification runs fill
+    # their own packings with their optimum's soil ([verify] packings = "own")
     packings = [d for d in (path.parent / "t.runs" / "packings").iterdir() if d.is_dir()]
-    assert len(packings) == 8
+    assert len(packings) == 4
+    for case_id in verify["case_id"]:
+        meta = read_case_json(path.parent / "t.runs" / "cases" / case_id)
+        assert not meta.get("shared_packing") and (path.parent / "t.runs" / "cases" / case_id / "log.packing").is_file()
     # verification: fresh seeds (none of the design's), verdicts fixed beforehand
     assert criterion["seeds"] == stages["verify"]["criterion"]["seeds"]
     assert set(verify["seed"]) == set(criterion["seeds"]) and not set(criterion["seeds"]) & {1, 2, 1001, 1002}
@@ -291,7 +296,7 @@ PIPELINE_EXTRA = ('[surface]\ncenter = 2\nmin_factors = 2\nmax_factors = 2\n'
 
 def pipeline_campaign(tmp: Path) -> Path:
     path = campaign(tmp, PIPELINE_FACTORS, PIPELINE_EXTRA)
-    # one shared fill for the design seed, one for the verification seed
+    # one shared fill for the design seed; the verification runs fill their own
     path.write_text('reuse_packings = "fill"\npacking_soil = []\n' + path.read_text())
     return path
 

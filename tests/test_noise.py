@@ -66,12 +66,15 @@ def test_noise_study_on_the_micro_bench_is_stored_and_resumes(tmp_path):
     if shutil.which("liggghts") is None:
         pytest.skip("liggghts not installed")
     work, out = tmp_path / "study", tmp_path / "noise.json"
-    argv = [*ASDEM, "noise", str(MICRO), "--seeds", "2", "--workdir", str(work), "--json", str(out),
-            "--half-width", "5"]
+    # seeds 4-6: the micro bench's 0.3 ms record is short, and some seeds' spectra peak at
+    # the search band's low edge (flagged, not usable: seeds 2 and 3 since the plate's
+    # check per travel); this test is about storing and resuming, so it needs usable ones
+    argv = [*ASDEM, "noise", str(MICRO), "--seeds", "2", "--first-seed", "4", "--workdir", str(work),
+            "--json", str(out), "--half-width", "5"]
     first = subprocess.run(argv, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert first.returncode == 0, first.stderr
     result = json.loads(out.read_text())
-    assert result["seeds"] == [1, 2] and result["usable"] == 2
+    assert result["seeds"] == [4, 5] and result["usable"] == 2
     v = [r["values"]["velocity_threshold"] for r in result["runs"]]
     assert v[0] != v[1]  # two packings, two realisations
     s = result["summary"]["velocity_threshold"]

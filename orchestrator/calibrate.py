@@ -856,8 +856,10 @@ def noise_cases(case: cfg.Case, seeds: list[int], build: str | None = None,
     ``build``: the LIGGGHTS version line, part of each run key."""
     out = []
     for i, seed in enumerate(seeds, start=1):
-        data = case.model_dump(mode="json")
-        data["particles"]["seed"] = seed
+        # the fields as given: a full dump would hold both radius and size_distribution
+        # (or volume_fraction and count), which a case refuses
+        data = case.model_dump(mode="json", exclude_unset=True)
+        data.setdefault("particles", {})["seed"] = seed
         c = cfg.case_from_dict(data, f"{case.name} seed {seed}")
         deck = render_case(c, allow_shell=allow_shell, build=build)
         out.append(PlannedCase(NOISE_STAGE, i, 1, seed, {}, {}, c, deck.case_id, run_key=deck.run_key,

@@ -92,3 +92,22 @@ def test_noise_study_on_the_micro_bench_is_stored_and_resumes(tmp_path):
         assert len(store.attempts()) == 3
     again = json.loads(out.read_text())
     assert [r["values"] for r in again["runs"][:2]] == [r["values"] for r in result["runs"]]
+
+
+@pytest.mark.parametrize("particles", [
+    {"size_distribution": [{"radius": 0.0008, "fraction": 0.5}, {"radius": 0.001, "fraction": 0.5}]},
+    {"radius": 0.001, "count": 800},
+])
+def test_a_noise_study_takes_a_size_distribution_or_a_count(particles):
+    """Each seed's case is the given one at another seed (a full dump of the case would
+    hold both of a pair of alternatives, which a case refuses)."""
+    from orchestrator import config as cfg
+    from orchestrator.calibrate import noise_cases
+
+    case = cfg.case_from_dict({"particles": particles}, "mix")
+    planned = noise_cases(case, [7, 8])
+    assert [p.case.particles.seed for p in planned] == [7, 8]
+    assert all(p.case.particles.classes == case.particles.classes for p in planned)
+    assert all(p.case.particles.count == case.particles.count for p in planned)
+    assert planned[0].case_id != planned[1].case_id
+

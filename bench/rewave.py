@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as futures
-import math
 import os
 import shutil
 import sys
@@ -35,9 +34,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import numpy as np  # noqa: E402
 from _common import REPO, emit  # noqa: E402
-from scipy import stats  # noqa: E402
 from ensemble import compare  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
@@ -102,19 +99,16 @@ def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> d
             "wall_time": record.wall_time, "values": values}
 
 
-def paired_change(base_runs: list[dict], new_runs: list[dict], index: str, alpha: float = 0.05) -> dict:
+def paired_change(base_runs: list[dict], new_runs: list[dict], index: str) -> dict:
     """The change of ``index`` seed by seed on the same packings: each seed's new / source
-    - 1 is one measurement; their mean with its t confidence interval (in %) (pure)."""
+    - 1 (in %) is one measurement; their mean with its 95 % t interval (pure)."""
     source = {r["seed"]: r for r in base_runs if r["status"] == "ok"}
-    changes = {r["seed"]: r["values"][index] / source[r["seed"]]["values"][index] - 1.0
+    changes = {r["seed"]: 100 * (r["values"][index] / source[r["seed"]]["values"][index] - 1.0)
                for r in new_runs if r["status"] == "ok" and r["seed"] in source
                and r["values"].get(index) and source[r["seed"]]["values"].get(index)}
-    x = np.array(list(changes.values()))
-    half = float(stats.t.ppf(1 - alpha / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else None
-    mean = float(x.mean()) if x.size else None
-    return {"seeds": x.size, "mean_pct": None if mean is None else 100 * mean,
-            "ci_pct": None if half is None else [100 * (mean - half), 100 * (mean + half)],
-            "each_pct": {seed: 100 * c for seed, c in sorted(changes.items())}}
+    stats = summarize(list(changes.values()))
+    return {"seeds": stats["n"], "mean_pct": stats["mean"], "ci_pct": stats["ci"],
+            "each_pct": dict(sorted(changes.items()))}
 
 
 def as_study(runs: list[dict]) -> dict:

@@ -4,7 +4,7 @@ demo calibration's common random numbers, ``reuse_packings = "fill"``, ``packing
 []``) vs a fill of its own (``reuse_packings = "none"``).
 
     python bench/sharing.py [CAMPAIGN] [--point NAME=VALUE ...] [--seeds 16]
-        [--first-seed 400001] [--workdir runs/sharing]
+        [--first-seed 400001] [--workdir runs/sharing] [--packing-soil FIELD ...]
 
 A shared fill is another realisation of the point's soil (settled with the base soil's
 friction, restitution and density), so it cannot be judged run by run: it passes
@@ -13,6 +13,10 @@ of the own fills' and its SD within 1.25x. The default point is the design's cor
 farthest from the base soil in every field that settles a fill (the worst case for a fill
 made with the base soil). Both variants run through the campaign's own planner and
 executor (a store per variant in WORKDIR; finished seeds are reused). JSON on stdout.
+
+``--packing-soil FIELD`` (repeatable) makes the shared fills with the point's own FIELD
+(the campaign's ``packing_soil``; "none" for the empty list): which settling field makes
+the shared fill's offset, and what sharing across the others costs.
 """
 
 from __future__ import annotations
@@ -53,8 +57,12 @@ def far_corner(loaded) -> dict[str, float]:
     return point
 
 
-def variant(campaign: Path, workdir: Path, level: str) -> Path:
-    return campaign_copy(campaign, workdir / f"sharing-{level}.toml", {"name": f"sharing-{level}", "reuse_packings": level},
+def variant(campaign: Path, workdir: Path, level: str, packing_soil: list[str] | None = None) -> Path:
+    """The campaign at ``reuse_packings = level`` (and ``packing_soil`` when given), in a
+    file and store named after them."""
+    name = f"sharing-{level}" + (f"-{'-'.join(packing_soil) or 'none'}" if packing_soil is not None else "")
+    updates = {"name": name, "reuse_packings": level} | ({"packing_soil": packing_soil} if packing_soil is not None else {})
+    return campaign_copy(campaign, workdir / f"{name}.toml", updates,
                          drop=("packing_soil",) if level == "none" else ())
 
 def study(campaign: Path, point: dict[str, float], seeds: list[int]) -> dict:
@@ -83,10 +91,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--first-seed", type=int, default=400_001)
     ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "sharing")
+    ap.add_argument("--packing-soil", action="append", default=None, metavar="FIELD",
+                    help="a soil field the shared fills take from the point (repeatable; 'none': no field; "
+                         "default: the campaign's packing_soil)")
     args = ap.parse_args()
     args.workdir.mkdir(parents=True, exist_ok=True)
+    packing_soil = None if args.packing_soil is None else [f for f in args.packing_soil if f != "none"]
     shared_campaign = variant(args.campaign, args.workdir, tomllib.loads(args.campaign.read_text())
-                              .get("reuse_packings", "fill") or "fill")
+                              .get("reuse_packings", "fill") or "fill", packing_soil)
     point = far_corner(load_campaign(shared_campaign))
     for item in args.point:
         name, _, value = item.partition("=")
@@ -97,6 +109,7 @@ def main() -> None:
     own = study(variant(args.campaign, args.workdir, "none"), point, seeds)
     shared = study(shared_campaign, point, seeds)
     emit({"benchmark": "sharing", "point": point, "seeds": seeds,
+          "packing_soil": load_campaign(shared_campaign).campaign.packing_soil,
           "own": own["summary"], "shared": shared["summary"], **compare(own, shared, list(INDICES)),
           "runs": {"own": own["runs"], "shared": shared["runs"]}})
 

@@ -172,6 +172,41 @@ def seeds_are_blocks(planned: list[PlannedCase]) -> bool:
     return sum(n > 1 for n in uses) >= 2
 
 
+def whole_plot_factors(planned: list[PlannedCase]) -> dict[str, int]:
+    """The factors that shared packings are made per level of (pure): each packing used by
+    several design points has one level of them, so they are the whole-plot factors of a
+    split plot (``packing_soil`` fields that are factors, with ``reuse_packings``). Their
+    effects rest on the packings, not on the runs; returned with the packings' count."""
+    by_key: dict[str, list[PlannedCase]] = {}
+    for p in planned:
+        if p.packing_key is not None:
+            by_key.setdefault(p.packing_key, []).append(p)
+    if not any(len({p.run for p in cases}) > 1 for cases in by_key.values()):
+        return {}  # no packing is shared by two design points
+    factors = {name for p in planned for name in p.coded}
+    out = {}
+    for name in sorted(factors):
+        levels = [{p.coded.get(name) for p in cases} for cases in by_key.values()]
+        if all(len(lv) == 1 for lv in levels) and len(set().union(*levels)) > 1:
+            out[name] = len(by_key)
+    return out
+
+
+def split_plot_warning(planned: list[PlannedCase], stage: str) -> str | None:
+    """What the analysis of ``stage`` cannot see when its packings are shared per factor
+    level (pure): those factors' standard errors take the runs as independent."""
+    whole = whole_plot_factors(planned)
+    if not whole:
+        return None
+    fills = next(iter(whole.values()))
+    return (f"{stage}: the shared packings are made per level of {', '.join(whole)} (packing_soil), so "
+            f"{'its' if len(whole) == 1 else 'their'} effect rests on {fills} packings for {len(planned)} runs; "
+            "the standard errors take the runs as independent and are too small for "
+            f"{'it' if len(whole) == 1 else 'them'} (a split plot). For common random numbers use "
+            "packing_soil = [] (one fill per seed, the seed a block); for independent runs, "
+            'reuse_packings = "none" (docs/campaign.md#shared-packings)')
+
+
 def point_means(table: pd.DataFrame, responses: list[str]) -> pd.DataFrame:
     """One row per design point (``run``): its factor columns and the mean of each
     response (and plate stress) over its replicate seeds, with their count ``n`` (pure).
@@ -433,6 +468,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         # common random numbers: the points of one seed share its packing, so the seed is a
         # block whose sum of squares is taken out of the error (randomized complete blocks)
         block = "seed" if seeds_are_blocks(planned) else None
+        if warning := split_plot_warning(planned, "screening"):
+            console.print(f"[yellow]warning:[/] {warning}", highlight=False)
         key = inputs_hash("screening", [p.result_key for p in planned], c.alpha, c.screening, block)
 
         def analyse_screening(table: pd.DataFrame) -> dict[str, Any]:
@@ -472,6 +509,8 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         # common random numbers: fit the point means over the shared seeds (the seed-to-seed
         # noise the points share stays out of the residual; centre points keep pure error)
         per_point = len(c.replicate_seeds) if seeds_are_blocks(planned) else 1
+        if warning := split_plot_warning(planned, "surface"):
+            console.print(f"[yellow]warning:[/] {warning}", highlight=False)
         key = inputs_hash("surface", [p.result_key for p in planned], s, c.alpha, per_point)
 
         def analyse_surface(table: pd.DataFrame) -> dict[str, Any]:

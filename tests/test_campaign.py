@@ -491,6 +491,25 @@ def test_seeds_are_blocks_only_when_every_point_of_a_seed_shares_one_packing(tmp
     assert not pipeline.seeds_are_blocks(planned('packing_soil = []'))
 
 
+def test_packings_shared_per_level_of_a_factor_are_named_as_a_split_plot(tmp_path):
+    from orchestrator.campaign import design_cases
+    from orchestrator.design import plackett_burman
+
+    def planned(extra: str) -> list:
+        loaded = load_campaign(write_campaign(tmp_path, extra=extra))
+        return design_cases(loaded, "screening", plackett_burman([f.factor for f in loaded.campaign.factors], seed=1))
+
+    # a fill per seed and restitution level: restitution's effect rests on 2 x 2 fills
+    per_level = planned('replicates = 2\npacking_soil = ["restitution"]')
+    assert pipeline.whole_plot_factors(per_level) == {"soil.restitution": 4}
+    warning = pipeline.split_plot_warning(per_level, "screening")
+    assert "soil.restitution" in warning and f"4 packings for {len(per_level)} runs" in warning
+    # one fill per seed (the seed a block), own packings, or no packing shared by two points
+    assert pipeline.whole_plot_factors(planned('replicates = 2\npacking_soil = []')) == {}
+    assert pipeline.whole_plot_factors(planned('replicates = 2\nreuse_packings = "none"')) == {}
+    assert pipeline.split_plot_warning(planned('replicates = 2\nreuse_packings = "none"'), "screening") is None
+
+
 def test_point_means_average_each_point_over_its_seeds():
     table = pd.DataFrame({"run": [1, 1, 2, 2], "replicate": [1, 2, 1, 2], "seed": [1, 2, 1, 2],
                           "soil.density": [1650.0, 1650.0, 3650.0, 3650.0],

@@ -22,6 +22,7 @@ the shared fill's offset, and what sharing across the others costs.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import tomllib
@@ -60,7 +61,10 @@ def far_corner(loaded) -> dict[str, float]:
 def variant(campaign: Path, workdir: Path, level: str, packing_soil: list[str] | None = None) -> Path:
     """The campaign at ``reuse_packings = level`` (and ``packing_soil`` when given), in a
     file and store named after them."""
-    name = f"sharing-{level}" + (f"-{'-'.join(packing_soil) or 'none'}" if packing_soil is not None else "")
+    fields = "-".join(sorted(packing_soil)) if packing_soil is not None else ""
+    if len(fields) > 40:  # a campaign name has at most 64 characters
+        fields = f"{len(packing_soil)}-fields-{hashlib.sha256(fields.encode()).hexdigest()[:8]}"
+    name = f"sharing-{level}" + (f"-{fields or 'none'}" if packing_soil is not None else "")
     updates = {"name": name, "reuse_packings": level} | ({"packing_soil": packing_soil} if packing_soil is not None else {})
     return campaign_copy(campaign, workdir / f"{name}.toml", updates,
                          drop=("packing_soil",) if level == "none" else ())

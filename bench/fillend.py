@@ -18,13 +18,15 @@ so it is another realisation of the packing, and it is judged as an ensemble
 (from each run's packing report: they do not depend on the machine's load) and core
 seconds per run (meaningful only on an idle machine). A baseline study already run (same
 case, seeds and overrides, e.g. by `asdem noise`) is reused with ``--baseline-workdir``.
-JSON on stdout.
+A case that ships a settled end (cases/study-bench.toml) gets its fixed baseline from a
+copy without its ``settled_speed`` line, written beside the baseline's study. JSON on stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -52,6 +54,29 @@ def fill_steps(study: dict, fixed: int) -> list[int]:
     return out
 
 
+def fixed_fill_case(case_path: Path, workdir: Path) -> Path:
+    """The case itself if its fill runs the fixed duration; else a copy of the case file
+    without its ``settled_speed`` line (TOML has no null to --set it away), checked to be
+    the same case but for that field."""
+    case = load_case(case_path)
+    if case.protocol.settled_speed is None:
+        return case_path
+    lines = case_path.read_text().splitlines(keepends=True)
+    hits = [i for i, line in enumerate(lines) if re.match(r"\s*settled_speed\s*=", line)]
+    if len(hits) != 1:
+        raise SystemExit(f"{case_path}: expected one 'settled_speed = ...' line to remove for the "
+                         f"fixed-fill baseline, found {len(hits)}")
+    out = workdir / f"{case_path.stem}-fixed-fill.toml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    text = "".join(line for i, line in enumerate(lines) if i != hits[0])
+    if not out.exists() or out.read_text() != text:  # rewriting it would look like a new case
+        out.write_text(text)
+    expected = case.model_copy(update={"protocol": case.protocol.model_copy(update={"settled_speed": None})})
+    if load_case(out).model_dump() != expected.model_dump():
+        raise SystemExit(f"{out}: differs from {case_path} in more than settled_speed")
+    return out
+
+
 def steps_summary(steps: list[int]) -> dict:
     return {"mean": statistics.fmean(steps), "min": min(steps), "max": max(steps), "n": len(steps)} if steps else {}
 
@@ -72,7 +97,8 @@ def main() -> None:
     args = ap.parse_args()
 
     base_dir = args.baseline_workdir or args.workdir / "fixed"
-    base = noise_study(args.case, args.seeds, args.first_seed, args.sets, base_dir, args.jobs)
+    base_case = fixed_fill_case(args.case, base_dir)
+    base = noise_study(base_case, args.seeds, args.first_seed, args.sets, base_dir, args.jobs)
     lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
     lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
     case = load_case(args.case, args.sets)

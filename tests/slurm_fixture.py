@@ -14,16 +14,28 @@ partition ``debug``), points ``SLURM_CONF`` at its ``slurm.conf`` for the sessio
 
 Without root or without the Slurm binaries the tests are skipped, except under CI
 (``CI=true``), where that is a failure: CI must run them.
+
+The cluster is one per machine (``/var/tmp/asdem-slurm``), so two test sessions at once
+(two clean-clone CI runs, say) share it. Each session holds a shared ``flock`` on
+``sessions.lock`` beside ``slurm.conf``; restarting or stopping the cluster needs the
+exclusive lock, so no session pulls the cluster from under another's running job (that
+killed a smoke case once: slurmctld purges a running batch job it finds after a restart,
+and asdem reports the vanished task as cancelled). The last session out stops a cluster
+that a test session started (``started-by-tests`` marker); a developer's own is left.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import shutil
 import subprocess
 import time
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 import pytest
 
@@ -31,10 +43,57 @@ REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / ".ci" / "slurm.sh"
 
 
+#: how long a restart waits for the other sessions to let go of the cluster
+EXCLUSIVE_WAIT_S = 1800.0
+
+
+class SessionLock:
+    """A shared flock held while a session uses the cluster; exclusive to restart or stop it.
+
+    flock converts a held lock by dropping it first, so two sessions both asking for the
+    exclusive lock do not deadlock: one gets it, the other waits.
+    """
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._file: IO[str] = path.open("a")
+
+    def shared(self) -> None:
+        fcntl.flock(self._file, fcntl.LOCK_SH)
+
+    def try_exclusive(self) -> bool:
+        """Exclusive now if no other session holds the lock; else False, and shared again."""
+        try:
+            fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            self.shared()
+            return False
+
+    @contextlib.contextmanager
+    def exclusive(self, wait_s: float = EXCLUSIVE_WAIT_S, poll_s: float = 0.5) -> Iterator[None]:
+        """Hold the lock alone (waiting up to ``wait_s`` for the others), then shared again."""
+        deadline = time.monotonic() + wait_s
+        while not self.try_exclusive():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"another test session kept the local Slurm cluster for {wait_s:.0f} s "
+                                   f"(lock {self.path})")
+            time.sleep(poll_s)
+        try:
+            yield
+        finally:
+            self.shared()
+
+    def close(self) -> None:
+        self._file.close()  # releases the lock
+
+
 @dataclass(frozen=True)
 class SlurmCluster:
     conf: Path
     start_seconds: float  # how long `.ci/slurm.sh start` took (0 if already running)
+    lock: SessionLock = field(repr=False, compare=False)
 
 
 def _unavailable() -> str | None:
@@ -59,21 +118,33 @@ def slurm_cluster():
     env_line = subprocess.run([str(SCRIPT), "env"], capture_output=True, text=True,
                               check=True).stdout.strip()
     conf = Path(env_line.split("=", 1)[1])
-    was_running = _running()
+    lock = SessionLock(conf.parent / "sessions.lock")
+    marker = conf.parent / "started-by-tests"
+    lock.shared()  # waits while another session restarts the cluster
     t0 = time.monotonic()
-    proc = subprocess.run([str(SCRIPT), "start"], capture_output=True, text=True,
-                          stdin=subprocess.DEVNULL)
+    with (conf.parent / "start.lock").open("a") as start_lock:
+        # two sessions starting at once would both find it down and both start it
+        fcntl.flock(start_lock, fcntl.LOCK_EX)
+        was_running = _running()
+        if not was_running:
+            marker.touch()
+        proc = subprocess.run([str(SCRIPT), "start"], capture_output=True, text=True,
+                              stdin=subprocess.DEVNULL)
     started = time.monotonic() - t0
     if proc.returncode != 0:
+        lock.close()
         pytest.fail(f".ci/slurm.sh start failed:\n{proc.stdout}\n{proc.stderr}")
     old = os.environ.get("SLURM_CONF")
     os.environ["SLURM_CONF"] = str(conf)
     try:
-        yield SlurmCluster(conf, 0.0 if was_running else started)
+        yield SlurmCluster(conf, 0.0 if was_running else started, lock)
     finally:
         if old is None:
             os.environ.pop("SLURM_CONF", None)
         else:
             os.environ["SLURM_CONF"] = old
-        if not was_running:
+        # the last session out stops a cluster that tests started; others leave it running
+        if marker.exists() and lock.try_exclusive():
             subprocess.run([str(SCRIPT), "stop"], capture_output=True, stdin=subprocess.DEVNULL)
+            marker.unlink(missing_ok=True)
+        lock.close()

@@ -17,7 +17,7 @@ from orchestrator.executors.slurm import (
     MISSING, SlurmExecutor, SlurmSettings, SlurmTaskState, StatusPoller, Submission,
     classify, load_submissions, parse_sacct, parse_squeue, render_array_script, submit_array,
 )
-from slurm_fixture import slurm_cluster  # noqa: F401  (session fixture)
+from slurm_fixture import SessionLock, slurm_cluster  # noqa: F401  (session fixture)
 
 DATA = Path(__file__).parent / "data" / "slurm"
 
@@ -420,6 +420,48 @@ def test_task_that_dies_without_run_json_is_failed(slurm_cluster, tmp_path):
     assert "exited 7 without writing" in log_text
 
 
+HOLD_SHARED = """
+import fcntl, sys
+f = open(sys.argv[1], "a")
+fcntl.flock(f, fcntl.LOCK_SH)
+print("held", flush=True)
+sys.stdin.read()
+"""
+
+PROBE_SHARED = """
+import fcntl, sys
+f = open(sys.argv[1], "a")
+try:
+    fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)
+except BlockingIOError:
+    sys.exit(1)
+"""
+
+
+def test_a_restart_waits_for_the_other_test_sessions(tmp_path):
+    """Two test sessions share the machine's one cluster: one may restart it only when the
+    other has let go (a restart once killed the other's running smoke case)."""
+    path = tmp_path / "sessions.lock"
+    ours = SessionLock(path)
+    ours.shared()
+    other = subprocess.Popen([sys.executable, "-c", HOLD_SHARED, str(path)],
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert other.stdout.readline().strip() == "held"
+        assert not ours.try_exclusive()
+        with pytest.raises(TimeoutError, match="another test session"):
+            with ours.exclusive(wait_s=0.3, poll_s=0.05):
+                pass
+    finally:
+        other.stdin.close()
+        other.wait(timeout=10)
+    with ours.exclusive(wait_s=5):
+        # while we restart, a new session cannot start using the cluster
+        assert subprocess.run([sys.executable, "-c", PROBE_SHARED, str(path)]).returncode == 1
+    assert subprocess.run([sys.executable, "-c", PROBE_SHARED, str(path)]).returncode == 0
+    ours.close()
+
+
 @pytest.mark.slurm
 @pytest.mark.liggghts
 def test_smoke_case_on_slurm(slurm_cluster, tmp_path):
@@ -443,10 +485,11 @@ def test_smoke_case_on_slurm(slurm_cluster, tmp_path):
 def test_slurm_sh_start_stop_twice(slurm_cluster):
     """Runs last in this file: restarts the shared cluster (start is idempotent)."""
     script = Path(__file__).resolve().parents[1] / ".ci" / "slurm.sh"
-    for _ in range(2):
-        subprocess.run([str(script), "stop"], check=True, capture_output=True)
-        assert subprocess.run([str(script), "status"], capture_output=True).returncode != 0
-        subprocess.run([str(script), "start"], check=True, capture_output=True)
-        assert subprocess.run([str(script), "status"], capture_output=True).returncode == 0
+    with slurm_cluster.lock.exclusive():  # not under another test session's running jobs
+        for _ in range(2):
+            subprocess.run([str(script), "stop"], check=True, capture_output=True)
+            assert subprocess.run([str(script), "status"], capture_output=True).returncode != 0
+            subprocess.run([str(script), "start"], check=True, capture_output=True)
+            assert subprocess.run([str(script), "status"], capture_output=True).returncode == 0
     out = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, check=True)
     assert out.stdout.strip() in ("idle", "mix")

@@ -48,11 +48,7 @@ EXCLUSIVE_WAIT_S = 1800.0
 
 
 class SessionLock:
-    """A shared flock held while a session uses the cluster; exclusive to restart or stop it.
-
-    flock converts a held lock by dropping it first, so two sessions both asking for the
-    exclusive lock do not deadlock: one gets it, the other waits.
-    """
+    """A shared flock held while a session uses the cluster; exclusive to restart or stop it."""
 
     def __init__(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -73,13 +69,22 @@ class SessionLock:
 
     @contextlib.contextmanager
     def exclusive(self, wait_s: float = EXCLUSIVE_WAIT_S, poll_s: float = 0.5) -> Iterator[None]:
-        """Hold the lock alone (waiting up to ``wait_s`` for the others), then shared again."""
+        """Hold the lock alone (waiting up to ``wait_s`` for the others), then shared again.
+
+        It waits holding nothing: two sessions that both want to restart would otherwise
+        each keep the other's shared lock and wait for ever."""
+        fcntl.flock(self._file, fcntl.LOCK_UN)
         deadline = time.monotonic() + wait_s
-        while not self.try_exclusive():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"another test session kept the local Slurm cluster for {wait_s:.0f} s "
-                                   f"(lock {self.path})")
-            time.sleep(poll_s)
+        while True:
+            try:
+                fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    self.shared()
+                    raise TimeoutError(f"another test session kept the local Slurm cluster for "
+                                       f"{wait_s:.0f} s (lock {self.path})") from None
+                time.sleep(poll_s)
         try:
             yield
         finally:

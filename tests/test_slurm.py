@@ -462,6 +462,38 @@ def test_a_restart_waits_for_the_other_test_sessions(tmp_path):
     ours.close()
 
 
+def test_two_sessions_that_both_restart_take_turns(tmp_path):
+    """Both hold the lock shared, then both ask for it alone: each waits holding nothing,
+    so one restarts, then the other once the first session has ended, none overlapping."""
+    import threading
+    path = tmp_path / "sessions.lock"
+    both_shared = threading.Barrier(2)
+    spans, errors = [], []
+
+    def session(name: str) -> None:
+        lock = SessionLock(path)  # its own open file: flock tells the two apart
+        try:
+            lock.shared()
+            both_shared.wait(timeout=5)
+            with lock.exclusive(wait_s=10, poll_s=0.01):
+                start = time.monotonic()
+                time.sleep(0.2)
+                spans.append((start, time.monotonic()))
+        except Exception as exc:  # noqa: BLE001 (reported below)
+            errors.append(f"{name}: {exc!r}")
+        finally:
+            lock.close()  # the session ends
+
+    threads = [threading.Thread(target=session, args=(n,)) for n in "ab"]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert errors == []
+    (s1, e1), (s2, e2) = sorted(spans)
+    assert e1 <= s2
+
+
 @pytest.mark.slurm
 @pytest.mark.liggghts
 def test_smoke_case_on_slurm(slurm_cluster, tmp_path):

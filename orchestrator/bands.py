@@ -5,7 +5,9 @@ A response's band at a parameter point x is ``target +- max(sd, se(x))``: ``sd``
 measured target's uncertainty (0 when the campaign gives a plain number) and ``se(x)``
 the model's prediction error there, the standard error of one new run at x (residual
 noise plus the fitted surface's own uncertainty: ``s sqrt(per_point + h(x))``, ``h`` the
-leverage, the same terms as the confirmation prediction interval). The points whose
+leverage, the same terms as the confirmation prediction interval; for a fit to means over
+shared seeds, plus the packing seed's variance ``sigma_b^2 (1 + 1 / per_point)``, see
+``orchestrator.seedvar``). The points whose
 predictions lie inside every band form the *consistent set*; a factor's band is that set's
 extent along it. A band that spans the whole searched range means the targets do not
 identify that factor: any of its values can be matched by moving the others.
@@ -58,26 +60,32 @@ def grid_points(bounds_coded: Sequence[tuple[float, float]], budget: int = GRID_
     return np.column_stack([m.ravel() for m in mesh]), [(hi - lo) / (n - 1) for lo, hi in bounds_coded]
 
 
-def prediction_se(fit: SurfaceFit, coded: np.ndarray, per_point: int = 1) -> np.ndarray:
-    """Standard error of one new run at each coded point: ``s sqrt(per_point + h)``
-    (``s`` the fit's residual SD; a fit to means of ``per_point`` runs has a run SD of
-    ``s sqrt(per_point)``). Zero where the fit has no residual degrees of freedom."""
+def prediction_se(fit: SurfaceFit, coded: np.ndarray, per_point: int = 1, seed_variance: float = 0.0) -> np.ndarray:
+    """Standard error of one new run at a fresh seed at each coded point:
+    ``sqrt(s^2 (per_point + h) + sigma_b^2 (1 + 1 / per_point))`` (``s`` the fit's residual
+    SD; a fit to means of ``per_point`` runs has a within-seed run SD of ``s sqrt(per_point)``;
+    ``seed_variance`` = ``sigma_b^2``, counted only then). Zero where the fit has no residual
+    degrees of freedom."""
     if fit.std_dev is None or fit.xtx_inv is None or fit.df_resid < 1:
         return np.zeros(len(coded))
     rows = fit.prediction_rows(coded)
     h = np.einsum("ij,jk,ik->i", rows, np.asarray(fit.xtx_inv), rows)
-    return float(fit.std_dev) * np.sqrt(per_point + np.maximum(h, 0.0))
+    vb = float(seed_variance) if per_point > 1 else 0.0
+    s = float(fit.std_dev)
+    return np.sqrt(s * s * (per_point + np.maximum(h, 0.0)) + vb * (1 + 1 / per_point))
 
 
 def consistent_mask(models: Mapping[str, SurfaceFit], coded: np.ndarray, targets: Mapping[str, float],
-                    sd: Mapping[str, float], per_point: int = 1) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                    sd: Mapping[str, float], per_point: int = 1,
+                    seed_variance: Mapping[str, float] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Which coded points predict every target within its band; also each response's
     band half-width at every point."""
     mask = np.ones(len(coded), dtype=bool)
     half: dict[str, np.ndarray] = {}
     for r, target in targets.items():
         fit = models[r]
-        half[r] = np.maximum(float(sd.get(r) or 0.0), prediction_se(fit, coded, per_point))
+        vb = float((seed_variance or {}).get(r) or 0.0)
+        half[r] = np.maximum(float(sd.get(r) or 0.0), prediction_se(fit, coded, per_point, vb))
         mask &= np.abs(fit.predict(coded) - target) <= half[r]
     return mask, half
 
@@ -85,10 +93,11 @@ def consistent_mask(models: Mapping[str, SurfaceFit], coded: np.ndarray, targets
 def parameter_bands(models: Mapping[str, SurfaceFit], factors: Sequence[Factor],
                     bounds_coded: Sequence[tuple[float, float]], targets: Mapping[str, float],
                     sd: Mapping[str, float] | None = None, per_point: int = 1,
-                    budget: int = GRID_BUDGET) -> dict[str, Any]:
+                    budget: int = GRID_BUDGET, seed_variance: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Per factor, the interval of its values at which some parameter point predicts
     every target within its band (see the module doc). ``bounds_coded``: the searched
-    region per factor (the optimisation bounds)."""
+    region per factor (the optimisation bounds). ``seed_variance``: per response, the
+    packing seed's variance of a fit to means over shared seeds."""
     if len(bounds_coded) != len(factors):
         raise ConfigError(f"parameter bands: {len(bounds_coded)} bounds for {len(factors)} factors")
     missing = [r for r in targets if r not in models]
@@ -96,7 +105,7 @@ def parameter_bands(models: Mapping[str, SurfaceFit], factors: Sequence[Factor],
         raise ConfigError(f"parameter bands: no fitted model for {missing}")
     sd = dict(sd or {})
     grid, step = grid_points(bounds_coded, budget)
-    mask, half = consistent_mask(models, grid, targets, sd, per_point)
+    mask, half = consistent_mask(models, grid, targets, sd, per_point, seed_variance)
     inside = grid[mask]
     out = []
     for j, (f, (lo, hi)) in enumerate(zip(factors, bounds_coded)):
@@ -115,7 +124,8 @@ def parameter_bands(models: Mapping[str, SurfaceFit], factors: Sequence[Factor],
         # the band half-widths met on the grid (the model's part varies over the region)
         "half_width": {r: [float(h.min()), float(h.max())] for r, h in half.items()},
         "per_point": int(per_point),
-        "rule": "target +- max(measured sd, SE of one new run predicted there)",
+        "seed_variance": {r: float((seed_variance or {}).get(r) or 0.0) for r in targets} if per_point > 1 else {},
+        "rule": "target +- max(measured sd, SE of one new run at a fresh seed predicted there)",
     }
 
 

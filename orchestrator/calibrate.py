@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from rich.console import Console
 
-from orchestrator import analysis, bands, config as cfg, design as doe, desirability, intervals, launch, noise
+from orchestrator import analysis, bands, config as cfg, design as doe, desirability, intervals, launch, noise, seedvar
 from orchestrator.campaign import (LoadedCampaign, PlannedCase, case_at, design_cases, inputs_hash, packing_case,
                                    point_cases, screening_design)
 from orchestrator import casedir
@@ -541,17 +541,21 @@ def calibrate(loaded: LoadedCampaign, options: RunOptions, console: Console | No
         key = inputs_hash("optimize", out["surface"], c.optimize, c.responses, c.response_sd)
         result = _stage_done(store, "optimize", key)
         if result is None:
-            table, _ = stage_table(store, "surface", responses, True)
+            runs, _ = stage_table(store, "surface", responses, True)
             per_point = out["surface"].get("per_point", 1)
-            table = point_means(table, responses) if per_point > 1 else table
+            table = point_means(runs, responses) if per_point > 1 else runs
             models = _surface_models(table, surface_factors, responses, s.model, s.reduce, _reduction(c))
+            # fitted to means over shared seeds: the seed's own variance, for fresh-seed intervals
+            seeds = {r: seedvar.seed_variance(models[r], runs) for r in responses} if per_point > 1 else {}
             bounds = _coded_bounds(surface_factors, c.optimize.widen)
             combos = {"all": responses} | ({f"{r} alone": [r] for r in responses} if len(responses) > 1 else {})
             # labels: "all" = every target together; "<response> alone" = that target only
-            optima = {label: _optimum(c, models, surface_factors, bounds, rs, per_point) for label, rs in combos.items()}
+            optima = {label: _optimum(c, models, surface_factors, bounds, rs, per_point, seeds)
+                      for label, rs in combos.items()}
             result = {"optima": optima, "bounds_coded": {f.name: list(b) for f, b in zip(surface_factors, bounds)},
+                      "seed_variance": {r: v.to_json() if v else None for r, v in seeds.items()},
                       "bands": bands.parameter_bands(models, surface_factors, bounds, c.responses, c.response_sd,
-                                                     per_point)}
+                                                     per_point, seed_variance=_variances(seeds))}
             store.save_stage("optimize", key, "done", result)
         out["optimize"] = result
         if stop_after("optimize"):
@@ -603,10 +607,15 @@ def _noise_stage(loaded: LoadedCampaign, store: Store, options: RunOptions, cons
     return _case_stage(store, loaded, options, console, NOISE_STAGE, planned, key, True, analyse_noise)
 
 
+def _variances(seeds: dict[str, seedvar.SeedVariance | None]) -> dict[str, float]:
+    return {r: v.variance for r, v in seeds.items() if v is not None}
+
+
 def _optimum(c, models: dict[str, analysis.SurfaceFit], factors: list[doe.Factor], bounds: list[tuple[float, float]],
-             rs: list[str], per_point: int) -> dict[str, Any]:
+             rs: list[str], per_point: int, seeds: dict[str, seedvar.SeedVariance | None]) -> dict[str, Any]:
     """The desirability optimum for the targets ``rs`` with the predictions of every
-    response there and the model's intervals for the mean of the verification runs."""
+    response there and the model's intervals for the mean of the verification runs (at
+    fresh seeds: with ``seeds``' variance when the fit is to means over shared seeds)."""
     goal = {r: desirability.Goal(r, "target", target=t) for r, t in c.responses.items()}
     opt = desirability.optimize({r: models[r] for r in rs}, [goal[r] for r in rs], bounds_coded=bounds,
                                 n_starts=c.optimize.n_starts, seed=c.optimize.seed,
@@ -615,7 +624,8 @@ def _optimum(c, models: dict[str, analysis.SurfaceFit], factors: list[doe.Factor
     # predictions of every response at this optimum (also those not optimised)
     x = np.array([[opt.coded[f.name] for f in factors]])
     entry["predicted"] = {r: float(models[r].predict(x)[0]) for r in c.responses}
-    entry["intervals"] = {r: _intervals_at(models[r], opt.coded, len(c.verify_seeds), per_point) for r in c.responses}
+    entry["intervals"] = {r: _intervals_at(models[r], opt.coded, len(c.verify_seeds), per_point, seeds.get(r))
+                          for r in c.responses}
     return entry
 
 
@@ -719,13 +729,17 @@ def _refine_round(loaded: LoadedCampaign, store: Store, options: RunOptions, con
         model = s.model if len(points) > len(analysis.model_terms([f.name for f in local], s.model)) + 1 else "auto"
         models = _surface_models(points, list(local), responses, model, s.reduce, _reduction(c))
         inner = [(-1.0, 1.0)] * len(local)
-        optimum = _optimum(c, models, list(local), inner, responses, per_point)
+        # the packing seed's variance is the design's (a round's few points add little to it)
+        seeds = {r: seedvar.SeedVariance.from_json(v)
+                 for r, v in (out["optimize"].get("seed_variance") or {}).items()}
+        optimum = _optimum(c, models, list(local), inner, responses, per_point, seeds)
         return {"round": round_no, "key": key, "label": f"all, round {round_no}", "design": local_design.metadata(),
                 "factors": [{"name": f.name, "low": f.low, "high": f.high} for f in local], "points_fitted": len(points),
                 "fits": {r: {"model": m.model, "terms": len(m.terms), "r2": m.r2, "std_dev": m.std_dev,
                              "equation_natural": m.equation("natural")} for r, m in models.items()},
                 "optimum": optimum,
-                "bands": bands.parameter_bands(models, list(local), inner, c.responses, c.response_sd, per_point)}
+                "bands": bands.parameter_bands(models, list(local), inner, c.responses, c.response_sd, per_point,
+                                               seed_variance=_variances(seeds))}
 
     result = _case_stage(store, loaded, options, console, stage, planned, key, options.drop_failed, analyse_round)
     if result is None:
@@ -791,15 +805,19 @@ def surface_models(table: pd.DataFrame, surface_result: dict[str, Any], campaign
                            reduction_args(surface, campaign.get("alpha", 0.05)))
 
 
-def _intervals_at(fit: analysis.SurfaceFit, coded: dict[str, float], m: int, per_point: int) -> dict[str, Any]:
+def _intervals_at(fit: analysis.SurfaceFit, coded: dict[str, float], m: int, per_point: int,
+                  seed: seedvar.SeedVariance | None = None) -> dict[str, Any]:
     """The model's intervals at an optimum for the mean of the ``m`` verification runs:
     prediction interval (pi_*), confidence interval of the mean response (mean_ci_*),
-    tolerance interval (tolerance_*); empty when the fit has no residual df."""
+    tolerance interval (tolerance_*), the packing seed's SD in them (pi_seed_sd, None when
+    the fit's residual holds it or it could not be estimated) and the prediction's df;
+    empty when the fit has no residual df."""
     try:
-        ci = intervals.confirmation_intervals(fit, coded, m=m, per_point=per_point)
+        ci = intervals.confirmation_intervals(fit, coded, m=m, per_point=per_point, seed=seed)
     except ConfigError:
         return {}
     return {"pi_low": ci.prediction_interval[0], "pi_high": ci.prediction_interval[1],
+            "pi_seed_sd": None if ci.seed is None else ci.seed.sd, "pi_df": ci.df_prediction,
             "mean_ci_low": ci.confidence_interval[0], "mean_ci_high": ci.confidence_interval[1],
             "tolerance_low": ci.tolerance_interval[0], "tolerance_high": ci.tolerance_interval[1]}
 

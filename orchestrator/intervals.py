@@ -14,6 +14,18 @@ mean over blocks):
   is the exact factor (Odeh's integral, as in Krishnamoorthy & Mathew, *Statistical
   Tolerance Regions*, 2009, section 3.3: the one-sample factor with ``1/n`` replaced by
   ``h`` and ``n - 1`` by ``df``), computed by quadrature.
+
+A fit to point means over B shared packing seeds (``per_point = B``) leaves out of ``s^2``
+the shift a seed gives every point alike; runs at fresh seeds vary by it too
+(``orchestrator.seedvar``). With its variance ``sigma_b^2`` given (``seed``):
+
+- mean response: ``s^2 h + sigma_b^2 / B`` (the design seeds' mean shift is in the fit);
+- mean of m fresh-seed runs: ``s^2 (B / m + h) + sigma_b^2 (1 / m + 1 / B)``;
+- tolerance: one run's variance ``B s^2 + sigma_b^2``, the leverage the mean response's
+  variance over it;
+
+each with Welch-Satterthwaite degrees of freedom, ``sigma_b^2`` on (seeds - 1): an
+approximation, since the estimate is not exactly chi-square.
 """
 
 from __future__ import annotations
@@ -28,6 +40,7 @@ from scipy import optimize, stats
 from orchestrator.analysis import SurfaceFit
 from orchestrator.design import to_natural
 from orchestrator.errors import ConfigError
+from orchestrator.seedvar import SeedVariance, satterthwaite_df
 
 __all__ = ["ConfirmationIntervals", "confirmation_intervals", "tolerance_factor"]
 
@@ -51,11 +64,12 @@ def _half_width(z: np.ndarray, coverage: float) -> np.ndarray:
     return r
 
 
-def tolerance_factor(h: float, df: int, coverage: float = 0.99, confidence: float = 0.95) -> float:
+def tolerance_factor(h: float, df: float, coverage: float = 0.99, confidence: float = 0.95) -> float:
     """Exact two-sided normal tolerance factor ``k``: ``yhat +- k s`` contains at least
     ``coverage`` of the population with probability ``confidence``, when
     ``yhat ~ N(mu, h sigma^2)`` and ``s^2 ~ sigma^2 chi2(df) / df`` independently.
-    For one sample of n, ``h = 1/n`` and ``df = n - 1``."""
+    For one sample of n, ``h = 1/n`` and ``df = n - 1``. ``df`` may be fractional (a
+    Satterthwaite approximation)."""
     if not (0 < coverage < 1 and 0 < confidence < 1):
         raise ConfigError(f"tolerance interval: coverage and confidence must be in (0, 1), got {coverage}, {confidence}")
     if not (df >= 1 and h > 0 and math.isfinite(h)):
@@ -95,6 +109,11 @@ class ConfirmationIntervals:
     se_prediction: float
     t_critical: float
     tolerance_k: float
+    #: the packing seed's variance in the intervals (None: the fit's residual holds it, or
+    #: it could not be estimated), and the Satterthwaite df of the prediction and the mean
+    seed: SeedVariance | None
+    df_prediction: float
+    df_mean: float
     confidence_interval: tuple[float, float]
     prediction_interval: tuple[float, float]
     tolerance_interval: tuple[float, float]
@@ -112,6 +131,9 @@ class ConfirmationIntervals:
             "se_mean": self.se_mean,
             "se_prediction": self.se_prediction,
             "t_critical": self.t_critical,
+            "seed": None if self.seed is None else self.seed.to_json(),
+            "df_prediction": self.df_prediction,
+            "df_mean": self.df_mean,
             "confidence_interval": {"low": self.confidence_interval[0], "high": self.confidence_interval[1]},
             "prediction_interval": {"low": self.prediction_interval[0], "high": self.prediction_interval[1]},
             "tolerance_interval": {"low": self.tolerance_interval[0], "high": self.tolerance_interval[1],
@@ -126,6 +148,7 @@ def confirmation_intervals(
     alpha: float = 0.05,
     tolerance_coverage: float = 0.99,
     per_point: int = 1,
+    seed: SeedVariance | None = None,
 ) -> ConfirmationIntervals:
     """Confidence, prediction (mean of ``m`` runs) and tolerance intervals of ``fit`` at
     ``coded_point`` (a mapping factor -> coded value, or a sequence in factor order), at
@@ -134,7 +157,10 @@ def confirmation_intervals(
     ``per_point``: the fit's observations are means of this many runs (a surface fitted
     to point means over packing seeds); the prediction and tolerance intervals are then
     still for the mean of ``m`` single runs (their variance is ``per_point`` times a point
-    mean's), the confidence interval is that of the mean response."""
+    mean's), the confidence interval is that of the mean response. ``seed``: the packing
+    seed's variance component, for a fit to means over shared seeds whose intervals are
+    for runs at fresh seeds (ignored when ``per_point`` is 1: each run's own seed is then
+    in the residual)."""
     if not (isinstance(m, (int, np.integer)) and not isinstance(m, bool) and m >= 1):
         raise ConfigError(f"confirmation runs m must be a positive integer, got {m!r}")
     if not (isinstance(per_point, (int, np.integer)) and not isinstance(per_point, bool) and per_point >= 1):
@@ -159,12 +185,24 @@ def confirmation_intervals(
     s = float(fit.std_dev)
     df = int(fit.df_resid)
     yhat = float(fit.predict(x[None, :])[0])
-    t = float(stats.t.ppf(1 - alpha / 2, df))
-    se_mean = s * math.sqrt(h)
-    se_pred = s * math.sqrt(per_point / m + h)
-    # in units of single runs: SD s sqrt(per_point), leverage h / per_point
-    k = tolerance_factor(h / per_point, df, tolerance_coverage, 1 - alpha)
-    s_run = s * math.sqrt(per_point)
+    b = per_point
+    vb = seed.variance if (seed is not None and b > 1 and seed.df >= 1) else 0.0
+    seed_df = seed.df if vb > 0 else 1
+    var_mean = [(s * s * h, df), (vb / b, seed_df)]
+    var_pred = [(s * s * (b / m + h), df), (vb * (1 / m + 1 / b), seed_df)]
+    var_run = [(s * s * b, df), (vb, seed_df)]  # one run at a fresh seed
+    total = lambda parts: sum(v for v, _ in parts)  # noqa: E731
+    # a fit without residual scatter and no seed variance: nothing to pool, the fit's df
+    dof = lambda parts: satterthwaite_df(parts) if total(parts) > 0 else float(df)  # noqa: E731
+    df_mean, df_pred, df_run = dof(var_mean), dof(var_pred), dof(var_run)
+    t = float(stats.t.ppf(1 - alpha / 2, df_pred))
+    t_mean = float(stats.t.ppf(1 - alpha / 2, df_mean))
+    se_mean = math.sqrt(total(var_mean))
+    se_pred = math.sqrt(total(var_pred))
+    # in units of single runs: SD s_run, leverage the mean response's variance over s_run^2
+    s_run = math.sqrt(total(var_run))
+    k = tolerance_factor(h / b if total(var_run) == 0 else total(var_mean) / total(var_run), df_run,
+                         tolerance_coverage, 1 - alpha)
     nat = to_natural(fit.factors, x[None, :])[0]
     return ConfirmationIntervals(
         response=fit.response,
@@ -180,7 +218,10 @@ def confirmation_intervals(
         se_prediction=se_pred,
         t_critical=t,
         tolerance_k=k,
-        confidence_interval=(yhat - t * se_mean, yhat + t * se_mean),
+        seed=seed if (seed is not None and b > 1) else None,
+        df_prediction=float(df_pred),
+        df_mean=float(df_mean),
+        confidence_interval=(yhat - t_mean * se_mean, yhat + t_mean * se_mean),
         prediction_interval=(yhat - t * se_pred, yhat + t * se_pred),
         tolerance_interval=(yhat - k * s_run, yhat + k * s_run),
     )

@@ -413,6 +413,12 @@ def verification_rows_table(res: Mapping[str, Any], title: str) -> Table:
                      fmt(row.get("error_pct"), 3), fmt(row.get("tolerance_pct")), row.get("verdict") or "", inside,
                      fmt(row.get("predicted_error_pct"), 3)])
     crit = res.get("criterion") or {}
+    seed_sd = {response_heading(r["response"]): r["pi_seed_sd"] for r in res["table"] if r.get("pi_seed_sd") is not None}
+    seed_note = ("" if not seed_sd else
+                 " The model's prediction interval is for runs at fresh seeds: besides the surface's uncertainty "
+                 "and the scatter within a seed, it holds the packing seed's own variance, which the fit to means "
+                 "over shared seeds leaves out of its residual (SD "
+                 + ", ".join(f"{k} {fmt(v)}" for k, v in seed_sd.items()) + "; estimated over the design's seeds).")
     return Table(title,
                   ["optimised for", "index", "predicted", "model prediction interval (mean of the runs)",
                    "simulated (mean)", "95 % CI of the mean", "measured", "error simulated (%)", "tolerance (%)",
@@ -420,7 +426,8 @@ def verification_rows_table(res: Mapping[str, Any], title: str) -> Table:
                   marks=["ok" if r.get("verdict") == "pass" else "bad" for r in res["table"]],
                   note=f"simulated = mean of the runs at {len(crit.get('seeds') or [])} fresh packing seeds "
                        f"{crit.get('seeds', '')}; error = |value - measured| / measured x 100 %; the verdict "
-                       "(pass when the error is within the tolerance) was fixed in the store before the runs.")
+                       "(pass when the error is within the tolerance) was fixed in the store before the runs."
+                       + seed_note)
 
 
 def verify_section(snap: Snapshot) -> dict[str, Any] | None:

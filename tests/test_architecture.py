@@ -25,7 +25,7 @@ PURE_FLOOR = ("orchestrator.config", "orchestrator.geometry", "orchestrator.sign
               "orchestrator.design", "orchestrator.analysis", "orchestrator.desirability", "orchestrator.models",
               "orchestrator.errors", "orchestrator.noise", "orchestrator.intervals", "orchestrator.limits",
               "orchestrator.deckcheck", "orchestrator.slurm_settings", "orchestrator.executors.slurm_parsers",
-              "orchestrator.bands", "orchestrator.verdict")
+              "orchestrator.bands", "orchestrator.verdict", "orchestrator.seedvar")
 #: above the floor, these read (and casedir writes) files, but start nothing, touch no
 #: store and read no clock: the planning of a campaign and the reading of a case
 NO_PROCESS_STORE_OR_CLOCK = PURE_FLOOR + (

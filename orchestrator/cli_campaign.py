@@ -40,6 +40,11 @@ def _verification(result: dict, title: str = "Verification") -> Table:
                       fmt(row["simulated"]), span(row.get("ci_low"), row.get("ci_high")), fmt(row["measured"]),
                       "-" if row["error_pct"] is None else f"{row['error_pct']:.2f}", fmt(row.get("tolerance_pct")),
                       f"[{style}]{verdict}[/]{inside}" if style else verdict + inside)
+    seed_sd = {row["response"]: row["pi_seed_sd"] for row in result["table"] if row.get("pi_seed_sd") is not None}
+    if seed_sd:
+        table.caption = ("model PI: for runs at fresh seeds, with the packing seed's own SD (" +
+                         ", ".join(f"{r} {v:.4g}" for r, v in seed_sd.items()) + "), which the fit to means over "
+                         "the design's shared seeds leaves out of its residual")
     return table
 
 

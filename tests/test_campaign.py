@@ -472,6 +472,12 @@ def test_verification_runs_make_their_own_packings_unless_told_to_share(tmp_path
         meta = casedir.read_case_json(loaded.workdir / "cases" / case_id)
         assert bool(meta.get("shared_packing")) == (packings == "shared")
     assert out["verify"]["criterion"]["packings"] == packings
+    # the surface is fitted to means over the shared seeds: the model's intervals for the
+    # fresh seeds hold the seed's variance (truth's 0.5 sin(seed) wobble), estimated from the runs
+    seeds = out["optimize"]["seed_variance"]
+    assert set(seeds) == set(loaded.campaign.responses) and seeds["velocity"]["variance"] > 0
+    for row in out["verify"]["table"]:
+        assert row["pi_seed_sd"] == pytest.approx(seeds[row["response"]]["sd"])
 
 
 def test_seeds_are_blocks_only_when_every_point_of_a_seed_shares_one_packing(tmp_path):

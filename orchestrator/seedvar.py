@@ -69,9 +69,9 @@ def seed_variance(fit: SurfaceFit, runs: pd.DataFrame, seed_column: str = "seed"
     design): the seeds' sum of squares after the model's terms, ``R(b | beta) = SSE(beta)
     - SSE(beta, b)``, has expectation ``q sigma_e^2 + tr(Z' M Z) sigma_b^2`` (``q`` the
     seeds' added rank, ``Z`` the seed indicators, ``M`` the residual projector of the
-    model's columns), and ``SSE(beta, b)`` gives ``sigma_e^2``. Closed form, so it cannot
-    fail to converge (REML by statsmodels' MixedLM did, in ~1 in 10 small designs whose
-    seed variance sits near 0); a negative estimate is taken as 0. With one seed per point
+    model's columns), and ``SSE(beta, b)`` gives ``sigma_e^2``. Closed form, so nothing
+    to converge: REML (statsmodels' MixedLM) failed to converge in ~1 in 10 simulated
+    designs of the demo's size whose seed variance sits near 0. A negative estimate is 0. With one seed per point
     and no more (each run its own seed) the seeds are the residual: nothing to separate.
 
     None when it cannot be estimated: fewer than 2 seeds, or no degrees of freedom left

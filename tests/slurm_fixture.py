@@ -9,8 +9,8 @@ Usage in a test module::
 
 The fixture runs ``.ci/slurm.sh start`` (installs/starts munged, slurmctld, slurmd; one node,
 partition ``debug``), points ``SLURM_CONF`` at its ``slurm.conf`` for the session, and runs
-``.ci/slurm.sh stop`` at teardown, unless the cluster was already running before the session
-(a developer's long-lived one) -- then it is left as it was.
+``.ci/slurm.sh stop`` at teardown when a test session started the cluster and no other
+session uses it; a cluster a developer started (long-lived) is left as it was.
 
 Without root or without the Slurm binaries the tests are skipped, except under CI
 (``CI=true``), where that is a failure: CI must run them.
@@ -59,7 +59,8 @@ class SessionLock:
         fcntl.flock(self._file, fcntl.LOCK_SH)
 
     def try_exclusive(self) -> bool:
-        """Exclusive now if no other session holds the lock; else False, and shared again."""
+        """Exclusive now if no other session holds the lock; else False, and shared again
+        (Linux drops the held lock before a conversion that then fails)."""
         try:
             fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
             return True

@@ -1,8 +1,7 @@
 """A session-scoped local Slurm cluster for the ``@pytest.mark.slurm`` tests.
 
-Usage in a test module::
-
-    from slurm_fixture import slurm_cluster  # noqa: F401  (tests/ is on sys.path)
+Usage in a test module (``tests/conftest.py`` registers the fixture once for every module;
+do not import it into a module, that would make a second session fixture)::
 
     @pytest.mark.slurm
     def test_x(slurm_cluster): ...
@@ -114,8 +113,15 @@ def _running() -> bool:
     return subprocess.run([str(SCRIPT), "status"], capture_output=True).returncode == 0
 
 
+#: the fixture's instances alive in this process (pytest makes one per module that imports it)
+_ACTIVE: list[Path] = []
+
+
 @pytest.fixture(scope="session")
 def slurm_cluster():
+    if _ACTIVE:
+        pytest.fail("slurm_cluster is set up twice in one session: a test module imports it; "
+                    "tests/conftest.py registers it for every module")
     why = _unavailable()
     if why:
         if os.environ.get("CI") == "true":
@@ -142,9 +148,11 @@ def slurm_cluster():
         pytest.fail(f".ci/slurm.sh start failed:\n{proc.stdout}\n{proc.stderr}")
     old = os.environ.get("SLURM_CONF")
     os.environ["SLURM_CONF"] = str(conf)
+    _ACTIVE.append(conf)
     try:
         yield SlurmCluster(conf, 0.0 if was_running else started, lock)
     finally:
+        _ACTIVE.remove(conf)
         if old is None:
             os.environ.pop("SLURM_CONF", None)
         else:

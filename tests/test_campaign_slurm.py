@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-from slurm_fixture import slurm_cluster  # noqa: F401  (session fixture)
 
 from orchestrator.store import Store
 

@@ -17,7 +17,7 @@ from orchestrator.executors.slurm import (
     MISSING, SlurmExecutor, SlurmSettings, SlurmTaskState, StatusPoller, Submission,
     classify, load_submissions, parse_sacct, parse_squeue, render_array_script, submit_array,
 )
-from slurm_fixture import SessionLock, slurm_cluster  # noqa: F401  (session fixture)
+from slurm_fixture import SessionLock  # the session fixture slurm_cluster comes from conftest.py
 
 DATA = Path(__file__).parent / "data" / "slurm"
 

@@ -20,9 +20,11 @@ Configurations of the same design, run one after another in one sitting:
   yardstick for any lever that changes the packing.
 - ``literal``: the study's literal protocol, every step at 1e-8 s (fill, compression and
   hold too), its own packing per case, the whole record, one case at a time. Only
-  ``--literal-cases`` of the design's points run (in full: ~30 min each on the demo
-  bench); the design's cost is their mean times the design's runs, since every literal
-  case runs the same steps. Its fill is another realisation, so it is compared by cost
+  ``--literal-cases`` of the design's points run (in full: 40-50 min each on the demo
+  bench); the design's cost is their mean times the design's runs. Every literal case
+  runs the same fill, hold and wave steps, but its soil sets the stroke and the cost of a
+  step (bench/literalcost.py splits a kept run's cost by phase and corrects the mean for
+  the design's strokes). Its fill is another realisation, so it is compared by cost
   only; its ensemble equivalence comes from bench/fillstep.py (a fill step at 3 % of the
   Rayleigh time against "auto"). ``--literal-json`` reuses an earlier measurement.
 

@@ -2,7 +2,7 @@
 
     python bench/fillend.py [--case cases/demo.toml] [--settled-speed 0.05] [--seeds 16]
         [--first-seed 200001] [--set NAME=VALUE ...] [--lever NAME=VALUE ...]
-        [--baseline-workdir DIR] [--workdir runs/fillend]
+        [--baseline-workdir DIR] [--workdir runs/fillend] [--interleave K]
 
 Two `asdem noise` studies of the same case on the same packing seeds: the fill at its fixed
 ``protocol.fill_duration`` (the baseline) and the fill that ends at the first check where
@@ -94,13 +94,23 @@ def main() -> None:
     ap.add_argument("--baseline-workdir", type=Path, default=None)
     ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "fillend")
     ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--interleave", type=int, default=None, metavar="K",
+                    help="advance both studies K seeds at a time, the lever first, so that a stop "
+                         "(both resume seed by seed) leaves them with the same seeds")
     args = ap.parse_args()
+    if args.interleave is not None and args.interleave < 1:
+        ap.error(f"--interleave must be >= 1; got {args.interleave}")
 
     base_dir = args.baseline_workdir or args.workdir / "fixed"
     base_case = fixed_fill_case(args.case, base_dir)
-    base = noise_study(base_case, args.seeds, args.first_seed, args.sets, base_dir, args.jobs)
     lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
-    lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
+    step = args.interleave or args.seeds
+    for n in [*range(step, args.seeds, step), args.seeds]:
+        if args.interleave:
+            lever = noise_study(args.case, n, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
+        base = noise_study(base_case, n, args.first_seed, args.sets, base_dir, args.jobs)
+    if not args.interleave:
+        lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
     case = load_case(args.case, args.sets)
     fixed = max(1, round(case.protocol.fill_duration / cfg.fill_time_step(case)))
     steps = {"fixed": fill_steps(base, fixed), "settled": fill_steps(lever, fixed)}

@@ -108,7 +108,8 @@ def main() -> None:
 
     loaded = load_campaign(args.campaign)
     c = loaded.campaign
-    case = cfg.case_from_dict(cfg.apply_overrides(loaded.base_case.model_dump(mode="json"), args.soil), "known soil")
+    known_soil = cfg.apply_overrides(cfg.trim_dump(loaded.base_case.model_dump(mode="json")), args.soil)
+    case = cfg.case_from_dict(known_soil, "known soil")
     base = loaded.base_case.model_dump(mode="json")
     # the known values as the validated case holds them
     truth = case.model_dump(mode="json")

@@ -63,7 +63,7 @@ DAMPING_FIELDS = ("soil.restitution", "contacts.soil_steel.restitution", "contac
 def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> dict:
     """One source case with ``sets``: its new case directory run from the source's packing."""
     meta = read_case_json(source)
-    data = cfg.apply_overrides(meta["parameters"], sets)
+    data = cfg.apply_overrides(cfg.trim_dump(meta["parameters"]), sets)
     case = cfg.case_from_dict(data, f"{source.name} with {' '.join(sets)}")
     deck = render_case(case)
     if not damping and deck.files["in.packing"] != (source / "in.packing").read_text():

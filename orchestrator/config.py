@@ -11,6 +11,7 @@ the Rayleigh time step, and the time steps actually used.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import re
@@ -630,6 +631,23 @@ def case_from_dict(data: dict[str, Any], source: str = "case") -> Case:
         return Case.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, source)) from None
+
+
+def trim_dump(data: dict[str, Any]) -> dict[str, Any]:
+    """A full dump of a case (``model_dump``: case.json's ``parameters``, every default
+    filled in) as a case can be made from again (a copy). A dump holds both ways of
+    giving the particles, the default ``radius`` beside a ``size_distribution`` and the
+    default ``volume_fraction`` beside a ``count``, which a case refuses; the one not in
+    use goes. Trim before applying ``--set`` overrides, so that an override of the one not
+    in use is still refused."""
+    data = copy.deepcopy(data)
+    particles = data.get("particles")
+    if isinstance(particles, dict):
+        if particles.get("size_distribution") is not None:
+            particles.pop("radius", None)
+        if particles.get("count") is not None:
+            particles.pop("volume_fraction", None)
+    return data
 
 
 #: a case or campaign file is a few kB; refuse anything far bigger (e.g. a device or a dump)

@@ -279,6 +279,31 @@ def test_radius_and_size_distribution_are_exclusive():
     assert "particles" in msg and "either radius or size_distribution" in msg
 
 
+@pytest.mark.parametrize("particles", [
+    {"size_distribution": [{"radius": 0.0008, "fraction": 1}, {"radius": 0.001, "fraction": 1}]},
+    {"count": 500},
+    {"radius": 0.0009},
+])
+def test_a_full_dump_of_a_case_makes_the_same_case_once_trimmed(particles):
+    """case.json's parameters hold every field, both ways of giving the particles among
+    them; a bench rebuilding a case from them trims the one not in use."""
+    case = cfg.case_from_dict({"particles": particles})
+    dump = case.model_dump(mode="json")
+    if "radius" not in particles or "count" in particles:
+        with pytest.raises(ConfigError, match="either"):
+            cfg.case_from_dict(dump)
+    trimmed = cfg.trim_dump(dump)
+    assert cfg.case_from_dict(trimmed).model_dump() == case.model_dump()
+    assert dump == case.model_dump(mode="json")  # the dump itself is left as it was
+
+
+def test_an_override_of_the_unused_particle_field_is_still_refused_after_trimming():
+    dump = cfg.case_from_dict({"particles": {"size_distribution": [{"radius": 0.001, "fraction": 1}]}}).model_dump(
+        mode="json")
+    with pytest.raises(ConfigError, match="either radius or size_distribution"):
+        cfg.case_from_dict(cfg.apply_overrides(cfg.trim_dump(dump), ["particles.radius=0.0009"]))
+
+
 def test_count_variant_and_exclusivity():
     c = cfg.case_from_dict({"particles": {"count": 500}})
     assert c.particles.count == 500

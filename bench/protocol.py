@@ -38,6 +38,12 @@ the Box-Behnken.
 Run: python bench/protocol.py [--stage screening|surface] [--configs study,fresh,fill,...]
      python bench/protocol.py --configs literal --literal-cases 2 > literal.json
      python bench/protocol.py --configs fresh,fill --literal-json literal.json
+     python bench/protocol.py --configs literal,fresh --literal-runs 3 --bracket
+
+``--bracket`` runs ``fresh`` before the first literal case and after each one, and sets
+each case against the mean of the fresh runs either side of it: the machine's speed
+drifts over a sitting, by up to ~20 % here, which a ratio of two measurements an hour
+apart would take for the protocol's.
 """
 
 from __future__ import annotations
@@ -88,15 +94,18 @@ def campaign_file(work: Path, name: str, conf: dict) -> Path:
     if conf.get("timeout"):
         text = re.sub(r"^timeout = .*$", f"timeout = {conf['timeout']}", text, flags=re.M)
     path = work / name / "campaign.toml"
-    path.parent.mkdir(parents=True)
+    if path.exists() and path.read_text() != text:
+        raise SystemExit(f"{path}: exists with other settings")
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
 
 
-def run(work: Path, name: str, stage: str) -> tuple[float, dict, dict]:
-    """Wall time, index rows by (stage, run) and the screening's conclusions of one configuration."""
+def run(work: Path, name: str, stage: str, label: str | None = None) -> tuple[float, dict, dict]:
+    """Wall time, index rows by (stage, run) and the screening's conclusions of one
+    configuration, from an empty store in ``work/label`` (``label``: a repeat's directory)."""
     conf = CONFIGS[name]
-    loaded = load_campaign(campaign_file(work, name, conf), conf.get("set", []))
+    loaded = load_campaign(campaign_file(work, label or name, conf), conf.get("set", []))
     start = time.perf_counter()
     # flagged or failed runs are counted, not fatal: the comparison is over the pairs both have
     pipeline.calibrate(loaded, pipeline.RunOptions(until=stage, live_progress=False, drop_failed=True),
@@ -110,17 +119,22 @@ def run(work: Path, name: str, stage: str) -> tuple[float, dict, dict]:
     return wall, rows, concluded
 
 
-def run_literal(work: Path, stage: str, n_cases: int, jobs: int) -> dict:
-    """Run the first ``n_cases`` of the stage's design under the literal protocol, in full,
-    ``jobs`` at a time; their wall times, and the design's estimated cost at one case at a
-    time (every literal case runs the same number of steps: the mean case times the runs)."""
+def run_literal(work: Path, stage: str, runs: list[int], jobs: int) -> dict:
+    """Run the design's ``runs`` (run numbers, first seed) under the literal protocol, in
+    full, ``jobs`` at a time; their wall times, and the design's estimated cost at one
+    case at a time (the mean case times the design's runs). Cases already finished in
+    ``work/literal`` are not rerun (a bracketed sitting runs them one call at a time)."""
     conf = {**CONFIGS["literal"], "jobs": jobs}
     loaded = load_campaign(campaign_file(work, "literal", conf), conf["set"])
     if stage != "screening":
         raise SystemExit("--literal-cases runs the screening design only")
     planned = design_cases(loaded, "screening", screening_design(loaded.campaign))
-    # distinct design points (their soils' stiffness sets the stroke), on the first seed
-    chosen = [p for p in planned if p.replicate == 1][:n_cases]
+    # distinct design points (their soils set the stroke and a step's cost), on the first seed
+    by_run = {p.run: p for p in planned if p.replicate == 1}
+    unknown = [r for r in runs if r not in by_run]
+    if unknown:
+        raise SystemExit(f"--literal-runs {unknown}: the screening design has runs 1..{max(by_run)}")
+    chosen = [by_run[r] for r in runs]
     start = time.perf_counter()
     with Store(loaded.store_path) as store:
         pipeline.run_stage_cases(loaded, store, "screening", chosen,
@@ -137,6 +151,32 @@ def run_literal(work: Path, stage: str, n_cases: int, jobs: int) -> dict:
     mean_case = sum(c["wall_s"] for c in cases) / len(cases)
     return {"cases": cases, "jobs": jobs, "wall_s": wall, "design_runs": len(planned),
             "mean_case_s": mean_case, "design_estimate_s": mean_case * len(planned)}
+
+
+def run_bracketed(work: Path, stage: str, runs: list[int], jobs: int) -> tuple[dict, dict, tuple]:
+    """The literal cases one at a time, each between two runs of ``fresh`` from empty
+    stores (fresh, case, fresh, case, ..., fresh). The machine's speed drifts over a
+    sitting of hours (the same literal deck took 2574-3005 s alone in three sittings), and
+    a ratio is only as good as the likeness of its two sides' conditions: each case is set
+    against the mean of the fresh runs on either side of it. Returns the literal result,
+    the bracket (every fresh wall time, each case's ratio, their mean) and the first fresh
+    run's (wall, rows, conclusions), the reference of the other comparisons."""
+    fresh_runs = [run(work, "fresh", stage, "fresh")]
+    literal = None
+    for i, r in enumerate(runs, start=1):
+        literal = run_literal(work, stage, runs[:i], jobs)
+        fresh_runs.append(run(work, "fresh", stage, f"fresh-{i + 1}"))
+    literal["wall_s"] = sum(c["wall_s"] for c in literal["cases"])  # one at a time, fresh runs between
+    fresh_walls = [w for w, _, _ in fresh_runs]
+    per_case = []
+    for i, case in enumerate(literal["cases"]):
+        around = (fresh_walls[i] + fresh_walls[i + 1]) / 2
+        per_case.append({"run": case["run"], "wall_s": case["wall_s"], "fresh_around_s": fresh_walls[i:i + 2],
+                         "speedup": case["wall_s"] * literal["design_runs"] / around})
+    ratios = [c["speedup"] for c in per_case]
+    bracket = {"fresh_wall_s": fresh_walls, "cases": per_case, "speedup_mean": sum(ratios) / len(ratios),
+               "fresh_drift": max(fresh_walls) / min(fresh_walls)}
+    return literal, bracket, fresh_runs[0]
 
 
 def rel_diff(a: dict, b: dict) -> dict:
@@ -188,6 +228,13 @@ def main() -> None:
                     help="with the literal configuration: how many of the design's runs to run in full (default 2)")
     ap.add_argument("--literal-jobs", type=int, default=1,
                     help="literal cases at a time (default 1, as the study)")
+    ap.add_argument("--literal-runs", default=None, metavar="LIST",
+                    help="which of the design's runs (comma-separated run numbers, first seed) to run in full "
+                         "(default: the first --literal-cases)")
+    ap.add_argument("--bracket", action="store_true",
+                    help="with literal and fresh: run fresh before the first literal case and after each, and "
+                         "take each literal case's ratio against the mean of the fresh runs either side of it "
+                         "(the machine's speed drifts over a sitting)")
     ap.add_argument("--literal-json", type=Path,
                     help="a literal measurement printed by an earlier run: the speedups are taken against it")
     args = ap.parse_args()
@@ -195,22 +242,38 @@ def main() -> None:
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         ap.error(f"unknown configuration(s) {', '.join(unknown)}: choose from {', '.join(CONFIGS)}")
+    try:
+        literal_runs = ([int(r) for r in args.literal_runs.split(",")] if args.literal_runs
+                        else list(range(1, args.literal_cases + 1)))
+    except ValueError:
+        ap.error(f"--literal-runs must be comma-separated run numbers; got {args.literal_runs!r}")
+    if args.bracket and not {"literal", "fresh"} <= set(names):
+        ap.error("--bracket needs both literal and fresh in --configs")
     work = Path(tempfile.mkdtemp(prefix="asdem-protocol-"))
     literal = None
-    if "literal" in names:
+    bracket = None
+    if args.bracket:
         names.remove("literal")
-        literal = run_literal(work, args.stage, args.literal_cases, args.literal_jobs)
+        names.remove("fresh")
+        literal, bracket, fresh_first = run_bracketed(work, args.stage, literal_runs, args.literal_jobs)
+    elif "literal" in names:
+        names.remove("literal")
+        literal = run_literal(work, args.stage, literal_runs, args.literal_jobs)
     elif args.literal_json:
         literal = json.loads(args.literal_json.read_text())["literal"]
+    walls, rows, concl = {}, {}, {}
+    if bracket:
+        walls["fresh"], rows["fresh"], concl["fresh"] = fresh_first
+        names.insert(0, "fresh")
     if not names:
         emit({"benchmark": "protocol", "design": args.stage, "literal": literal, "workdir": str(work)})
         return
     ref = "study" if "study" in names else "fresh"
     if ref not in names:
         ap.error("--configs must include study or fresh (the reference of the comparisons)")
-    walls, rows, concl = {}, {}, {}
     for name in names:
-        walls[name], rows[name], concl[name] = run(work, name, args.stage)
+        if name not in walls:
+            walls[name], rows[name], concl[name] = run(work, name, args.stage)
     result = {"benchmark": "protocol", "design": args.stage, "cases": len(rows[ref]), "reference": ref,
               "wall_s": walls,
               "not_ok": {n: sorted(f"{k[0]} run {k[1]}: {v['status']}" for k, v in r.items() if v["status"] != "ok")
@@ -226,6 +289,8 @@ def main() -> None:
         # the literal fill is another realisation: no run-by-run comparison, only the cost
         result["literal"] = literal
         result["speedup_vs_literal"] = {n: literal["design_estimate_s"] / w for n, w in walls.items()}
+    if bracket:
+        result["bracket"] = bracket
     emit(result)
 
 

@@ -109,6 +109,11 @@ def per_step(phase: dict) -> float:
     return phase["s"] / phase["steps"]
 
 
+def total_s(case: dict) -> float:
+    """A case's seconds over every phase."""
+    return sum(case[p]["s"] for p in PHASES)
+
+
 def factors(pairs: list[tuple[dict, dict]]) -> dict[str, float]:
     """k per phase: literal seconds over the fresh seconds per step times the literal
     steps, pooled over the (fresh, literal) pairs."""
@@ -152,7 +157,7 @@ def main() -> None:
         if not others:
             continue
         predicted = sum(predict(fresh[left], deck, factors(others)).values())
-        measured = sum(literal[left][p]["s"] for p in PHASES)
+        measured = total_s(literal[left])
         checks.append({"case": list(left), "predicted_s": predicted, "measured_s": measured,
                        "error": predicted / measured - 1})
     for key, lit in literal.items():  # each literal case's own k, to show how far they agree
@@ -161,10 +166,10 @@ def main() -> None:
     cases = []
     for key in sorted(fresh):
         pred = predict(fresh[key], deck, k_all)
-        cases.append({"run": key[0], "replicate": key[1], "fresh_s": sum(fresh[key][p]["s"] for p in PHASES),
+        cases.append({"run": key[0], "replicate": key[1], "fresh_s": total_s(fresh[key]),
                       "stroke_checks": fresh[key]["stroke"]["checks"], "predicted_s": pred,
                       "predicted_total_s": sum(pred.values()),
-                      "measured_total_s": sum(literal[key][p]["s"] for p in PHASES) if key in literal else None})
+                      "measured_total_s": total_s(literal[key]) if key in literal else None})
     # the stroke-corrected mean: measured literal costs, the design's mean stroke
     fixed_s = statistics.fmean(sum(lit[p]["s"] for p in ("fill", "hold", "wave")) for lit in literal.values())
     per_check = (sum(lit["stroke"]["s"] for lit in literal.values())
@@ -176,12 +181,15 @@ def main() -> None:
     fresh_wall = args.fresh_wall
     if fresh_wall is None and args.protocol_json:
         fresh_wall = json.loads(args.protocol_json.read_text())["wall_s"]["fresh"]
-    measured = [sum(lit[p]["s"] for p in PHASES) for lit in literal.values()]
+    measured = [total_s(lit) for lit in literal.values()]
     ratio = (lambda s: s / fresh_wall if fresh_wall else None)
     emit({"benchmark": "literalcost", "workdir": str(args.workdir), "design_runs": len(cases),
           "fresh_wall_s": fresh_wall,
-          "literal_cases": {f"{k[0]}/{k[1]}": {"measured_s": sum(literal[k][p]["s"] for p in PHASES),
+          "literal_cases": {f"{k[0]}/{k[1]}": {"measured_s": total_s(literal[k]),
                                                "phases_s": {p: literal[k][p]["s"] for p in PHASES},
+                                               # the same deck's cost per step in each phase:
+                                               # its ratio between cases shows the machine's drift
+                                               "s_per_step": {p: per_step(literal[k][p]) for p in PHASES},
                                                "stroke_checks": literal[k]["stroke"]["checks"],
                                                "fresh_stroke_checks": fresh[k]["stroke"]["checks"],
                                                "k": literal[k]["k"]} for k in sorted(literal)},

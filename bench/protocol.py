@@ -163,7 +163,7 @@ def run_bracketed(work: Path, stage: str, runs: list[int], jobs: int) -> tuple[d
     run's (wall, rows, conclusions), the reference of the other comparisons."""
     fresh_runs = [run(work, "fresh", stage, "fresh")]
     literal = None
-    for i, r in enumerate(runs, start=1):
+    for i in range(1, len(runs) + 1):  # the cases run so far, the i-th new (run_literal skips done ones)
         literal = run_literal(work, stage, runs[:i], jobs)
         fresh_runs.append(run(work, "fresh", stage, f"fresh-{i + 1}"))
     literal["wall_s"] = sum(c["wall_s"] for c in literal["cases"])  # one at a time, fresh runs between

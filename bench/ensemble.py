@@ -54,6 +54,21 @@ def ensemble_test(base: dict, lever: dict) -> dict:
             "verdict": "pass" if all(checks.values()) else "fail"}
 
 
+def pool_summaries(parts: list[dict]) -> dict:
+    """n, mean and SD (n - 1 in the denominator, as ``summarize``) of the union of disjoint
+    samples, from each sample's n, mean and SD alone (pure). Exactly what ``summarize``
+    gives on the pooled values, so that studies on disjoint seeds can be joined after
+    their runs are gone."""
+    parts = [p for p in parts if p["n"]]
+    n = sum(p["n"] for p in parts)
+    if n == 0:
+        return {"n": 0, "mean": None, "sd": None}
+    mean = sum(p["n"] * p["mean"] for p in parts) / n
+    # within-sample sums of squares plus each sample's offset from the pooled mean
+    ss = sum((p["n"] - 1) * (p["sd"] or 0.0) ** 2 + p["n"] * (p["mean"] - mean) ** 2 for p in parts)
+    return {"n": n, "mean": mean, "sd": math.sqrt(ss / (n - 1)) if n > 1 else None}
+
+
 RUN_BY_RUN_PCT = 2.0
 
 

@@ -19,7 +19,8 @@ so it is another realisation of the packing, and it is judged as an ensemble
 seconds per run (meaningful only on an idle machine). A baseline study already run (same
 case, seeds and overrides, e.g. by `asdem noise`) is reused with ``--baseline-workdir``.
 A case that ships a settled end (cases/study-bench.toml) gets its fixed baseline from a
-copy without its ``settled_speed`` line, written beside the baseline's study. JSON on stdout.
+copy without its ``settled_speed`` line, written beside the baseline's study. JSON on stdout,
+with each seed's values (to pool it with a part on other seeds: bench/pool.py).
 """
 
 from __future__ import annotations
@@ -77,6 +78,10 @@ def fixed_fill_case(case_path: Path, workdir: Path) -> Path:
     return out
 
 
+def seed_values(study: dict) -> list[dict]:
+    return [{k: run.get(k) for k in ("seed", "status", "wall_time", "values")} for run in study["runs"]]
+
+
 def steps_summary(steps: list[int]) -> dict:
     return {"mean": statistics.fmean(steps), "min": min(steps), "max": max(steps), "n": len(steps)} if steps else {}
 
@@ -119,7 +124,10 @@ def main() -> None:
     emit({"benchmark": "fillend", "case": str(args.case), "seeds": args.seeds, "first_seed": args.first_seed,
           "set": args.sets, "lever": lever_sets, "baseline_workdir": str(base_dir),
           "fill_steps": {k: steps_summary(v) for k, v in steps.items()}, "fill_steps_saved": saved,
-          **compare(base, lever)})
+          **compare(base, lever),
+          # each seed's values, so that a later part on other seeds can be pooled with this
+          # one (bench/pool.py) and its runs checked after their working directory is gone
+          "runs": {"fixed": seed_values(base), "settled": seed_values(lever)}})
 
 
 if __name__ == "__main__":

@@ -1,0 +1,128 @@
+"""Join the ensemble tests of one lever run in parts on disjoint seeds.
+
+    python bench/pool.py PART.json PART.json [...]
+
+Each PART.json is the output of `bench/fillend.py` (or `bench/ensemble.py`) for the same
+case, overrides and lever, on its own seeds (``--first-seed``, ``--seeds``): seeds 1-4 in
+one sitting and 5-8 in another, say, when the first sitting's runs are gone. The pooled
+n, mean and SD of every index on each side are computed from the parts' own n, mean and
+SD (bench/ensemble.py ``pool_summaries``: exactly what the eight runs' values would
+give), and the ensemble test is run again on them. The run-by-run test pools exactly too
+(its worst seed is the worst of the parts'). Fill steps pool as counts; the core seconds
+per run are the parts' means weighted by their runs, and mean something only if every
+part ran on an otherwise idle machine. JSON on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from _common import emit  # noqa: E402
+from ensemble import RUN_BY_RUN_PCT, ensemble_test, pool_summaries  # noqa: E402
+
+# what must be the same in every part for the parts to be one study
+SAME = ("benchmark", "case", "set", "lever")
+
+
+def seed_range(part: dict, name: str) -> range:
+    try:
+        return range(int(part["first_seed"]), int(part["first_seed"]) + int(part["seeds"]))
+    except (KeyError, TypeError, ValueError):
+        raise SystemExit(f"{name}: no first_seed and seeds: not a bench/fillend.py result") from None
+
+
+def check_parts(parts: dict[str, dict]) -> None:
+    """Refuse parts that are not one lever on disjoint seeds, naming the file and field."""
+    (first_name, first), *rest = parts.items()
+    for name, part in rest:
+        for key in SAME:
+            if part.get(key) != first.get(key):
+                raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but {first_name} has {first.get(key)!r}")
+    seen: dict[int, str] = {}
+    for name, part in parts.items():
+        for seed in seed_range(part, name):
+            if seed in seen:
+                raise SystemExit(f"{name}: seed {seed} is also in {seen[seed]}; the parts must not share seeds")
+            seen[seed] = name
+
+
+def side(test: dict, i: int, name: str, index: str) -> dict:
+    if "mean" not in test:
+        raise SystemExit(f"{name}: {index} has no means ({test.get('verdict')}): nothing to pool")
+    return {"n": test["n"][i], "mean": test["mean"][i], "sd": test["sd"][i]}
+
+
+def pool(parts: dict[str, dict]) -> dict:
+    """The pooled tests of the parts (pure but for the refusals)."""
+    first = next(iter(parts.values()))
+    tests, run_by_run = {}, {}
+    for index in first["tests"]:
+        per_part = [(name, p["tests"].get(index)) for name, p in parts.items()]
+        missing = [name for name, t in per_part if t is None]
+        if missing:
+            raise SystemExit(f"{missing[0]}: no test of {index}")
+        tests[index] = ensemble_test(pool_summaries([side(t, 0, n, index) for n, t in per_part]),
+                                     pool_summaries([side(t, 1, n, index) for n, t in per_part]))
+        rbr = [p["run_by_run"][index] for p in parts.values() if p.get("run_by_run", {}).get(index, {}).get("seeds")]
+        if rbr:
+            worst = max(r["largest_pct"] for r in rbr)
+            run_by_run[index] = {"seeds": sum(r["seeds"] for r in rbr), "largest_pct": worst,
+                                 "verdict": "pass" if worst <= RUN_BY_RUN_PCT else "fail"}
+        else:
+            run_by_run[index] = {"seeds": 0, "verdict": "no common seeds"}
+    ensemble_pass = all(t["verdict"] == "pass" for t in tests.values())
+    run_by_run_pass = all(t["verdict"] == "pass" for t in run_by_run.values())
+    out = {"tests": tests, "run_by_run": run_by_run, "verdict": "pass" if ensemble_pass else "fail",
+           "passed": [n for n, ok in (("run by run", run_by_run_pass), ("ensemble", ensemble_pass)) if ok] or ["none"]}
+    if all("fill_steps" in p for p in parts.values()):
+        out["fill_steps"] = {k: pool_counts([p["fill_steps"][k] for p in parts.values()])
+                             for k in first["fill_steps"]}
+        f = out["fill_steps"]
+        if f.get("fixed", {}).get("n") and f.get("settled", {}).get("n"):
+            out["fill_steps_saved"] = 1 - f["settled"]["mean"] / f["fixed"]["mean"]
+    cores = []
+    for i in (0, 1):
+        pairs = [(p["core_seconds_per_run"][i], p["tests"][next(iter(p["tests"]))]["n"][i])
+                 for p in parts.values() if p.get("core_seconds_per_run", [None, None])[i]]
+        cores.append(sum(c * n for c, n in pairs) / sum(n for _, n in pairs) if pairs else None)
+    out["core_seconds_per_run"] = cores
+    out["cost_ratio"] = cores[1] / cores[0] if all(cores) else None
+    return out
+
+
+def pool_counts(parts: list[dict]) -> dict:
+    parts = [p for p in parts if p.get("n")]
+    if not parts:
+        return {}
+    n = sum(p["n"] for p in parts)
+    return {"mean": sum(p["mean"] * p["n"] for p in parts) / n, "min": min(p["min"] for p in parts),
+            "max": max(p["max"] for p in parts), "n": n}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("parts", type=Path, nargs="+")
+    args = ap.parse_args()
+    if len(args.parts) < 2:
+        ap.error("give at least two parts to pool")
+    parts = {}
+    for path in args.parts:
+        try:
+            parts[str(path)] = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise SystemExit(f"{path}: cannot read it as JSON ({exc})") from None
+    check_parts(parts)
+    first = next(iter(parts.values()))
+    emit({"benchmark": "pool", "pooled": first["benchmark"], "case": first["case"], "set": first["set"],
+          "lever": first["lever"], "parts": [{"path": name, "first_seed": p["first_seed"], "seeds": p["seeds"]}
+                                             for name, p in parts.items()],
+          "seeds": sum(p["seeds"] for p in parts.values()), **pool(parts)})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""bench/pool.py: the ensemble test of a lever run in parts on disjoint seeds, joined from
+each part's n, mean and SD. Checked on a real `asdem noise` result (8 demo seeds, kept in
+bench/results): split into parts, each part summarised as asdem does, then pooled, must
+give what the eight seeds' values give."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from orchestrator import noise
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "bench"))
+
+import ensemble  # noqa: E402
+import pool  # noqa: E402
+
+NOISE_RESULT = REPO / "bench" / "results" / "noise-known-soil-2026-12-16.json"
+INDICES = ("velocity_threshold", "dominant_frequency", "plate_stress")
+
+
+def seed_values() -> list[dict]:
+    runs = json.loads(NOISE_RESULT.read_text())["runs"]
+    assert len(runs) == 8 and all(r["values"] for r in runs)
+    return [r["values"] for r in runs]
+
+
+@pytest.mark.parametrize("cuts", [[4], [3], [2, 5], [1, 2, 3, 4, 5, 6, 7]])
+def test_pooled_summaries_are_the_summary_of_all_the_values(cuts):
+    values = seed_values()
+    bounds = [0, *cuts, len(values)]
+    for index in INDICES:
+        every = [v[index] for v in values]
+        parts = [noise.summarize(every[a:b]) for a, b in zip(bounds, bounds[1:])]
+        pooled = ensemble.pool_summaries(parts)
+        whole = noise.summarize(every)
+        assert pooled["n"] == whole["n"] == 8
+        assert pooled["mean"] == pytest.approx(whole["mean"], rel=1e-12)
+        assert pooled["sd"] == pytest.approx(whole["sd"], rel=1e-9)
+
+
+def part(first_seed: int, base: list[dict], lever: list[dict]) -> dict:
+    """A bench/fillend.py result of a lever on len(base) seeds from ``first_seed``."""
+    def study(values):
+        return {"summary": noise.noise_summary(values),
+                "runs": [{"seed": first_seed + i, "status": "ok", "values": v} for i, v in enumerate(values)],
+                "core_seconds_per_run": 100.0}
+    return {"benchmark": "fillend", "case": "cases/demo.toml", "set": [], "lever": ["protocol.settled_speed=0.05"],
+            "first_seed": first_seed, "seeds": len(base),
+            **ensemble.compare(study(base), study(lever), list(INDICES))}
+
+
+def scaled(values: list[dict], factor: float) -> list[dict]:
+    return [{k: x * factor for k, x in v.items()} for v in values]
+
+
+def test_two_parts_pool_to_the_test_of_the_whole_study():
+    values = seed_values()
+    # the lever: the same seeds' values, all 4 % lower, and the last seed's 10 % lower
+    lever = scaled(values, 0.96)
+    lever[-1] = scaled([values[-1]], 0.90)[0]
+    whole = part(200_001, values, lever)
+    parts = {"a.json": part(200_001, values[:4], lever[:4]), "b.json": part(200_005, values[4:], lever[4:])}
+    pool.check_parts(parts)
+    pooled = pool.pool(parts)
+    for index in INDICES:
+        got, want = pooled["tests"][index], whole["tests"][index]
+        assert got["n"] == want["n"] == [8, 8]
+        for key in ("difference", "se_difference", "difference_pct", "sd_ratio"):
+            assert got[key] == pytest.approx(want[key], rel=1e-9), (index, key)
+        assert got["verdict"] == want["verdict"]
+        assert pooled["run_by_run"][index]["seeds"] == 8
+        assert pooled["run_by_run"][index]["largest_pct"] == pytest.approx(whole["run_by_run"][index]["largest_pct"])
+    # 4 % off the baseline's mean fails the 3 % rule, in the whole study and pooled alike
+    assert whole["verdict"] == pooled["verdict"] == "fail"
+    assert not pooled["tests"]["velocity_threshold"]["within_3_pct"]
+
+
+def test_parts_that_share_a_seed_or_differ_in_the_lever_are_refused(tmp_path):
+    values = seed_values()
+    a, b = part(200_001, values[:4], values[:4]), part(200_004, values[4:], values[4:])
+    with pytest.raises(SystemExit, match="seed 200004 is also in a.json"):
+        pool.check_parts({"a.json": a, "b.json": b})
+    c = {**part(200_005, values[4:], values[4:]), "lever": ["protocol.settled_speed=0.01"]}
+    with pytest.raises(SystemExit, match="lever = .*0.01"):
+        pool.check_parts({"a.json": a, "c.json": c})
+    # from the command line: a message naming the file, no traceback, nothing written
+    (tmp_path / "a.json").write_text(json.dumps(a))
+    (tmp_path / "c.json").write_text(json.dumps(c))
+    done = subprocess.run([sys.executable, str(REPO / "bench" / "pool.py"), str(tmp_path / "a.json"),
+                           str(tmp_path / "c.json")], capture_output=True, text=True)
+    assert done.returncode != 0 and "c.json: lever" in done.stderr and "Traceback" not in done.stderr
+    assert done.stdout == ""

@@ -69,6 +69,13 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
     return p
 
 
+def _side_legend(ax: plt.Axes) -> None:
+    """The legend right of the axes, if anything on them is labelled (a signal with no
+    picks and no stored preview has nothing to name, and matplotlib warns on an empty one)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+
+
 def _finite(x: Any) -> bool:
     return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
 
@@ -114,7 +121,7 @@ def signal_figure(preview: Mapping[str, Sequence[float]] | None, indices: Mappin
     v, f = indices.get("velocity"), indices.get("dominant_frequency")
     ax1.set_title(f"Received signal: velocity {v:.4g} m/s" if _finite(v) else "Received signal: no velocity",
                   fontsize=10)
-    ax1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    _side_legend(ax1)
     ax1.grid(alpha=0.3)
 
     spec = indices.get("spectrum") or {}
@@ -137,7 +144,7 @@ def signal_figure(preview: Mapping[str, Sequence[float]] | None, indices: Mappin
     ax2.set_xlabel("frequency (kHz)")
     ax2.set_ylabel("amplitude (normalised to max, -)")
     ax2.set_title(f"Spectrum: dominant frequency {f * 1e-3:.3g} kHz" if _finite(f) else "Spectrum", fontsize=10)
-    ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    _side_legend(ax2)
     ax2.grid(alpha=0.3)
     flags = indices.get("flags") or []
     fig.suptitle(title + ("   [flags: " + ", ".join(flags) + "]" if flags else ""), fontsize=11,
@@ -175,13 +182,13 @@ def seeds_figure(indices_by_seed: Mapping[int, Mapping[str, Any]], path: str | P
     ax1.axhline(0.0, color="gray", lw=0.5)
     ax1.set_xlabel("time since excitation start (us)  (dotted: each seed's selected arrival)")
     ax1.set_ylabel(f"receiver force, excited - reference ({unit})")
-    ax1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    _side_legend(ax1)
     ax1.grid(alpha=0.3)
     if indices_by_seed and _finite(drive):
         ax2.set_xlim(0, 3 * drive * 1e-3)
     ax2.set_xlabel("frequency (kHz)")
     ax2.set_ylabel("first-wave amplitude (normalised to max, -)")
-    ax2.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    _side_legend(ax2)
     ax2.grid(alpha=0.3)
     fig.suptitle(title, fontsize=11)
     return _save(fig, path)

@@ -452,3 +452,19 @@ def test_answer_verdict_and_bands_open_the_report(tmp_path):
                                                               "none": "no consistent"}[kind])
     # the desirability maps of the optimum for every target carry the band
     assert "hatched" in html
+
+
+def test_a_signal_plot_with_nothing_to_label_draws_without_a_warning(tmp_path):
+    """A case whose preview is not stored and whose pickers all failed still gets its
+    figure, with no legend and no matplotlib warning (an empty legend warns)."""
+    import warnings
+
+    from orchestrator.plots_report import seeds_figure, signal_figure
+    indices = {"velocity": None, "dominant_frequency": None, "pickers": {"threshold": {"arrival_time": None}},
+               "spectrum": {}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = signal_figure(None, indices, tmp_path / "signal.png", "no picks")
+        seeds = seeds_figure({}, tmp_path / "seeds.png", "no seeds")
+    for png in (out, seeds):
+        assert mpimg.imread(png).size > 0

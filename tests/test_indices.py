@@ -251,7 +251,9 @@ def test_every_picker_selectable_and_gate_starts_at_an_onset(picker):
 
 burst_params = dict(
     f=st.floats(8e3, 30e3),
-    alpha=st.floats(0.0, 1.0),
+    # a box envelope, or a taper wide enough to be one: scipy's tukey overflows (and warns)
+    # on 2 / alpha for a subnormal alpha, whose envelope is the box anyway
+    alpha=st.one_of(st.just(0.0), st.floats(1e-3, 1.0)),
     onset=st.floats(6e-5, 1.2e-4),
     polarity=st.sampled_from([1, -1]),
 )

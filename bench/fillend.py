@@ -2,7 +2,7 @@
 
     python bench/fillend.py [--case cases/demo.toml] [--settled-speed 0.05] [--seeds 16]
         [--first-seed 200001] [--set NAME=VALUE ...] [--lever NAME=VALUE ...]
-        [--baseline-workdir DIR] [--workdir runs/fillend] [--interleave K]
+        [--baseline-workdir DIR | --baseline-json JSON ...] [--workdir runs/fillend] [--interleave K]
 
 Two `asdem noise` studies of the same case on the same packing seeds: the fill at its fixed
 ``protocol.fill_duration`` (the baseline) and the fill that ends at the first check where
@@ -17,7 +17,9 @@ so it is another realisation of the packing, and it is judged as an ensemble
 >= 8 seeds); the run-by-run figures are reported beside it. The cost: fill steps per run
 (from each run's packing report: they do not depend on the machine's load) and core
 seconds per run (meaningful only on an idle machine). A baseline study already run (same
-case, seeds and overrides, e.g. by `asdem noise`) is reused with ``--baseline-workdir``.
+case, seeds and overrides, e.g. by `asdem noise`) is reused with ``--baseline-workdir``;
+one recorded only in this benchmark's JSON (its runs gone with the machine they ran on),
+with ``--baseline-json`` (one or more parts on disjoint seeds, pooled: bench/pool.py).
 A case that ships a settled end (cases/study-bench.toml) gets its fixed baseline from a
 copy without its ``settled_speed`` line, written beside the baseline's study. JSON on stdout,
 with each seed's values (to pool it with a part on other seeds: bench/pool.py).
@@ -36,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import CASES, REPO, emit  # noqa: E402
 from ensemble import compare, noise_study  # noqa: E402
+from pool import read_parts, recorded_baseline  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator.config import load_case  # noqa: E402
@@ -97,6 +100,9 @@ def main() -> None:
     ap.add_argument("--lever", action="append", default=[], metavar="NAME=VALUE",
                     help="further case override for the lever's study only")
     ap.add_argument("--baseline-workdir", type=Path, default=None)
+    ap.add_argument("--baseline-json", type=Path, action="append", default=[], metavar="JSON",
+                    help="the fixed-fill baseline as recorded by earlier runs of this benchmark (same "
+                         "case and --set; together the lever's seeds), pooled; its runs are not needed")
     ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "fillend")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--interleave", type=int, default=None, metavar="K",
@@ -106,24 +112,40 @@ def main() -> None:
     if args.interleave is not None and args.interleave < 1:
         ap.error(f"--interleave must be >= 1; got {args.interleave}")
 
-    base_dir = args.baseline_workdir or args.workdir / "fixed"
-    base_case = fixed_fill_case(args.case, base_dir)
-    lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
-    step = args.interleave or args.seeds
-    for n in [*range(step, args.seeds, step), args.seeds]:
-        if args.interleave:
-            lever = noise_study(args.case, n, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
-        base = noise_study(base_case, n, args.first_seed, args.sets, base_dir, args.jobs)
-    if not args.interleave:
-        lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
+    if args.baseline_json and args.baseline_workdir:
+        ap.error("--baseline-json and --baseline-workdir are two ways to give the baseline: give one")
     case = load_case(args.case, args.sets)
+    fixed_case = case.model_copy(update={"protocol": case.protocol.model_copy(update={"settled_speed": None})})
+    baseline_parameters = fixed_case.model_dump(mode="json")
+    lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
+    if args.baseline_json:
+        # checked before the lever's runs start, which take hours on the study's bench
+        base = recorded_baseline(read_parts(args.baseline_json), str(args.case), args.sets,
+                                 range(args.first_seed, args.first_seed + args.seeds), baseline_parameters)
+        base_dir = None
+        lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
+    else:
+        base_dir = args.baseline_workdir or args.workdir / "fixed"
+        base_case = fixed_fill_case(args.case, base_dir)
+        step = args.interleave or args.seeds
+        for n in [*range(step, args.seeds, step), args.seeds]:
+            if args.interleave:
+                lever = noise_study(args.case, n, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
+            base = noise_study(base_case, n, args.first_seed, args.sets, base_dir, args.jobs)
+        if not args.interleave:
+            lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled",
+                                args.jobs)
     fixed = max(1, round(case.protocol.fill_duration / cfg.fill_time_step(case)))
-    steps = {"fixed": fill_steps(base, fixed), "settled": fill_steps(lever, fixed)}
-    saved = (1 - statistics.fmean(steps["settled"]) / statistics.fmean(steps["fixed"])
-             if steps["fixed"] and steps["settled"] else None)
+    steps = {"fixed": steps_summary(fill_steps(base, fixed)) if base_dir else base["fill_steps"],
+             "settled": steps_summary(fill_steps(lever, fixed))}
+    saved = (1 - steps["settled"]["mean"] / steps["fixed"]["mean"]
+             if steps["fixed"].get("n") and steps["settled"].get("n") else None)
     emit({"benchmark": "fillend", "case": str(args.case), "seeds": args.seeds, "first_seed": args.first_seed,
-          "set": args.sets, "lever": lever_sets, "baseline_workdir": str(base_dir),
-          "fill_steps": {k: steps_summary(v) for k, v in steps.items()}, "fill_steps_saved": saved,
+          "set": args.sets, "lever": lever_sets,
+          "baseline_workdir": str(base_dir) if base_dir else None,
+          "baseline_json": [str(p) for p in args.baseline_json] or None,
+          "baseline_parameters": baseline_parameters,
+          "fill_steps": steps, "fill_steps_saved": saved,
           **compare(base, lever),
           # each seed's values, so that a later part on other seeds can be pooled with this
           # one (bench/pool.py) and its runs checked after their working directory is gone

@@ -11,6 +11,9 @@ give), and the ensemble test is run again on them. The run-by-run test pools exa
 (its worst seed is the worst of the parts'). Fill steps pool as counts; the core seconds
 per run are the parts' means weighted by their runs, and mean something only if every
 part ran on an otherwise idle machine. JSON on stdout.
+
+``recorded_baseline`` is the same pooling of the baseline side alone, which
+`bench/fillend.py --baseline-json` judges a new lever against.
 """
 
 from __future__ import annotations
@@ -95,6 +98,56 @@ def pool(parts: dict[str, dict]) -> dict:
     return out
 
 
+def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds: range,
+                      parameters: dict | None = None) -> dict:
+    """The baseline (fixed-fill) side of earlier bench/fillend.py results, pooled, in the
+    shape of an `asdem noise` result as far as ensemble.compare reads it: each index's
+    n, mean and SD, the seeds' own values where the part kept them, the core seconds per
+    run, the fill steps. The parts must be of ``case`` with the overrides ``sets``, of the
+    fixed-fill case ``parameters`` (where a part recorded them: earlier ones did not), and
+    together cover exactly ``seeds``, so that a new lever is judged on the seeds and the
+    case the baseline ran."""
+    for name, part in parts.items():
+        if part.get("benchmark") != "fillend":
+            raise SystemExit(f"{name}: benchmark = {part.get('benchmark')!r}: not a bench/fillend.py result")
+        for key, want in (("case", case), ("set", sets)):
+            if part.get(key) != want:
+                raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but this study's is {want!r}")
+        recorded = part.get("baseline_parameters")
+        if recorded is None:
+            print(f"warning: {name} does not record its baseline's case parameters; "
+                  f"that it is the same case as {case} is not checked", file=sys.stderr)
+        elif parameters is not None and recorded != parameters:
+            changed = sorted(k for k in set(recorded) | set(parameters) if recorded.get(k) != parameters.get(k))
+            raise SystemExit(f"{name}: its baseline is another case than {case} today (it differs in "
+                             f"{', '.join(changed)})")
+    if len(parts) > 1:
+        check_parts({name: {**p, "lever": None} for name, p in parts.items()})  # disjoint seeds
+    covered = sorted(s for name, p in parts.items() for s in seed_range(p, name))
+    if covered != list(seeds):
+        raise SystemExit(f"the recorded baseline covers seeds {covered[0]}-{covered[-1]} ({len(covered)}), "
+                         f"this study seeds {seeds.start}-{seeds.stop - 1} ({len(seeds)}): they must be the same")
+    first = next(iter(parts.values()))
+    summary = {index: pool_summaries([side(p["tests"][index], 0, name, index) for name, p in parts.items()])
+               for index in first["tests"]}
+    runs = [run for p in parts.values() for run in p.get("runs", {}).get("fixed", [])]
+    costs = [(p["core_seconds_per_run"][0], p["tests"][next(iter(p["tests"]))]["n"][0])
+             for p in parts.values() if p.get("core_seconds_per_run", [None])[0]]
+    return {"summary": summary, "runs": runs, "recorded_in": list(parts),
+            "fill_steps": pool_counts([p["fill_steps"]["fixed"] for p in parts.values()]),
+            "core_seconds_per_run": sum(c * n for c, n in costs) / sum(n for _, n in costs) if costs else None}
+
+
+def read_parts(paths: list[Path]) -> dict[str, dict]:
+    parts = {}
+    for path in paths:
+        try:
+            parts[str(path)] = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise SystemExit(f"{path}: cannot read it as JSON ({exc})") from None
+    return parts
+
+
 def pool_counts(parts: list[dict]) -> dict:
     parts = [p for p in parts if p.get("n")]
     if not parts:
@@ -110,12 +163,7 @@ def main() -> None:
     args = ap.parse_args()
     if len(args.parts) < 2:
         ap.error("give at least two parts to pool")
-    parts = {}
-    for path in args.parts:
-        try:
-            parts[str(path)] = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise SystemExit(f"{path}: cannot read it as JSON ({exc})") from None
+    parts = read_parts(args.parts)
     check_parts(parts)
     first = next(iter(parts.values()))
     emit({"benchmark": "pool", "pooled": first["benchmark"], "case": first["case"], "set": first["set"],

@@ -44,15 +44,18 @@ def test_pooled_summaries_are_the_summary_of_all_the_values(cuts):
         assert pooled["sd"] == pytest.approx(whole["sd"], rel=1e-9)
 
 
-def part(first_seed: int, base: list[dict], lever: list[dict]) -> dict:
+def part(first_seed: int, base: list[dict], lever: list[dict], parameters: dict | None = None) -> dict:
     """A bench/fillend.py result of a lever on len(base) seeds from ``first_seed``."""
     def study(values):
         return {"summary": noise.noise_summary(values),
                 "runs": [{"seed": first_seed + i, "status": "ok", "values": v} for i, v in enumerate(values)],
                 "core_seconds_per_run": 100.0}
     return {"benchmark": "fillend", "case": "cases/demo.toml", "set": [], "lever": ["protocol.settled_speed=0.05"],
-            "first_seed": first_seed, "seeds": len(base),
-            **ensemble.compare(study(base), study(lever), list(INDICES))}
+            "first_seed": first_seed, "seeds": len(base), "baseline_parameters": parameters,
+            "fill_steps": {"fixed": {"mean": 1000.0, "min": 1000, "max": 1000, "n": len(base)},
+                           "settled": {"mean": 500.0, "min": 400, "max": 600, "n": len(lever)}},
+            **ensemble.compare(study(base), study(lever), list(INDICES)),
+            "runs": {"fixed": study(base)["runs"], "settled": study(lever)["runs"]}}
 
 
 def scaled(values: list[dict], factor: float) -> list[dict]:
@@ -96,3 +99,34 @@ def test_parts_that_share_a_seed_or_differ_in_the_lever_are_refused(tmp_path):
                            str(tmp_path / "c.json")], capture_output=True, text=True)
     assert done.returncode != 0 and "c.json: lever" in done.stderr and "Traceback" not in done.stderr
     assert done.stdout == ""
+
+
+def test_a_recorded_baseline_is_the_pooled_fixed_side_and_judges_a_new_lever_as_its_runs_would():
+    values = seed_values()
+    params = {"name": "demo", "protocol": {"fill_duration": 0.15}}
+    parts = {"a.json": part(200_001, values[:4], values[:4], params),
+             "b.json": part(200_005, values[4:], values[4:], params)}
+    base = pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_009), params)
+    assert len(base["runs"]) == 8 and base["fill_steps"]["n"] == 8
+    # a new lever (every value 1 % higher) against it, and against the baseline's own runs
+    lever = {"summary": noise.noise_summary(scaled(values, 1.01)),
+             "runs": [{"seed": 200_001 + i, "status": "ok", "values": v} for i, v in enumerate(scaled(values, 1.01))]}
+    against_runs = ensemble.compare({"summary": noise.noise_summary(values), "runs": base["runs"]}, lever)
+    against_record = ensemble.compare(base, lever)
+    for index in INDICES:
+        for key in ("difference", "se_difference", "sd_ratio"):
+            assert against_record["tests"][index][key] == pytest.approx(against_runs["tests"][index][key], rel=1e-9)
+    assert against_record["verdict"] == against_runs["verdict"] == "pass"
+
+
+def test_a_recorded_baseline_of_other_seeds_or_another_case_is_refused():
+    values = seed_values()
+    params = {"name": "demo", "protocol": {"fill_duration": 0.15}}
+    parts = {"a.json": part(200_001, values[:4], values[:4], params)}
+    with pytest.raises(SystemExit, match="covers seeds 200001-200004 .4., this study seeds 200001-200008 .8."):
+        pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_009), params)
+    with pytest.raises(SystemExit, match="a.json: set = \\[\\], but this study's is \\['soil.friction=0.5'\\]"):
+        pool.recorded_baseline(parts, "cases/demo.toml", ["soil.friction=0.5"], range(200_001, 200_005), params)
+    other = {"name": "demo", "protocol": {"fill_duration": 0.1}}
+    with pytest.raises(SystemExit, match="another case than cases/demo.toml today .it differs in protocol"):
+        pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_005), other)

@@ -15,8 +15,22 @@ REPO = Path(__file__).resolve().parent.parent
 CASES = REPO / "cases"
 
 
+def cpu_model() -> str | None:
+    """The processor's model and clock as Linux reports them: timings from two sittings
+    compare only on the same machine (the same deck has run much slower on another one here)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    model = fields.get("model name")
+    return f"{model}, {fields['cpu MHz']} MHz, bogomips {fields.get('bogomips')}" if model and "cpu MHz" in fields else model
+
+
 def machine() -> dict:
-    return {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+    return {"cpus": os.cpu_count(), "cpu": cpu_model(), "python": platform.python_version(),
+            "platform": platform.platform()}
 
 
 def timed(argv: list[str], cwd: Path | None = None, env: dict | None = None) -> float:

@@ -8,9 +8,9 @@ one sitting and 5-8 in another, say, when the first sitting's runs are gone. The
 n, mean and SD of every index on each side are computed from the parts' own n, mean and
 SD (bench/ensemble.py ``pool_summaries``: exactly what the eight runs' values would
 give), and the ensemble test is run again on them. The run-by-run test pools exactly too
-(its worst seed is the worst of the parts'). Fill steps pool as counts; the core seconds
-per run are the parts' means weighted by their runs, and mean something only if every
-part ran on an otherwise idle machine. JSON on stdout.
+(its worst seed is the worst of the parts'). Fill steps pool as counts. Timings do not:
+each part's core seconds and cost ratio are reported as measured in its own sitting.
+JSON on stdout.
 
 ``recorded_baseline`` is the same pooling of the baseline side alone, which
 `bench/fillend.py --baseline-json` judges a new lever against.
@@ -88,13 +88,11 @@ def pool(parts: dict[str, dict]) -> dict:
         f = out["fill_steps"]
         if f.get("fixed", {}).get("n") and f.get("settled", {}).get("n"):
             out["fill_steps_saved"] = 1 - f["settled"]["mean"] / f["fixed"]["mean"]
-    cores = []
-    for i in (0, 1):
-        pairs = [(p["core_seconds_per_run"][i], p["tests"][next(iter(p["tests"]))]["n"][i])
-                 for p in parts.values() if p.get("core_seconds_per_run", [None, None])[i]]
-        cores.append(sum(c * n for c, n in pairs) / sum(n for _, n in pairs) if pairs else None)
-    out["core_seconds_per_run"] = cores
-    out["cost_ratio"] = cores[1] / cores[0] if all(cores) else None
+    # timings do not pool: parts run in other sittings, maybe on other machines (one
+    # machine here ran the same deck much slower than another); each part's ratio holds
+    out["cost_by_part"] = {name: {"core_seconds_per_run": p.get("core_seconds_per_run"),
+                                  "cost_ratio": p.get("cost_ratio"), "machine": p.get("machine")}
+                           for name, p in parts.items()}
     return out
 
 
@@ -102,11 +100,11 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
                       parameters: dict | None = None) -> dict:
     """The baseline (fixed-fill) side of earlier bench/fillend.py results, pooled, in the
     shape of an `asdem noise` result as far as ensemble.compare reads it: each index's
-    n, mean and SD, the seeds' own values where the part kept them, the core seconds per
-    run, the fill steps. The parts must be of ``case`` with the overrides ``sets``, of the
-    fixed-fill case ``parameters`` (where a part recorded them: earlier ones did not), and
-    together cover exactly ``seeds``, so that a new lever is judged on the seeds and the
-    case the baseline ran."""
+    n, mean and SD, the seeds' own values where the part kept them, the fill steps (no
+    timings: they were measured in other sittings). The parts must be of ``case`` with
+    the overrides ``sets``, of the fixed-fill case ``parameters`` (where a part recorded
+    them: earlier ones did not), and together cover exactly ``seeds``, so that a new
+    lever is judged on the seeds and the case the baseline ran."""
     for name, part in parts.items():
         if part.get("benchmark") != "fillend":
             raise SystemExit(f"{name}: benchmark = {part.get('benchmark')!r}: not a bench/fillend.py result")
@@ -131,11 +129,10 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
     summary = {index: pool_summaries([side(p["tests"][index], 0, name, index) for name, p in parts.items()])
                for index in first["tests"]}
     runs = [run for p in parts.values() for run in p.get("runs", {}).get("fixed", [])]
-    costs = [(p["core_seconds_per_run"][0], p["tests"][next(iter(p["tests"]))]["n"][0])
-             for p in parts.values() if p.get("core_seconds_per_run", [None])[0]]
+    # no core seconds: the recorded runs' sittings are not this one, so no cost ratio
     return {"summary": summary, "runs": runs, "recorded_in": list(parts),
             "fill_steps": pool_counts([p["fill_steps"]["fixed"] for p in parts.values()]),
-            "core_seconds_per_run": sum(c * n for c, n in costs) / sum(n for _, n in costs) if costs else None}
+            "core_seconds_per_run": None}
 
 
 def read_parts(paths: list[Path]) -> dict[str, dict]:

@@ -58,6 +58,11 @@ def fill_steps(study: dict, fixed: int) -> list[int]:
     return out
 
 
+def without_settled_end(case):
+    """The same case with the fill at its fixed duration (the baseline)."""
+    return case.model_copy(update={"protocol": case.protocol.model_copy(update={"settled_speed": None})})
+
+
 def fixed_fill_case(case_path: Path, workdir: Path) -> Path:
     """The case itself if its fill runs the fixed duration; else a copy of the case file
     without its ``settled_speed`` line (TOML has no null to --set it away), checked to be
@@ -75,8 +80,7 @@ def fixed_fill_case(case_path: Path, workdir: Path) -> Path:
     text = "".join(line for i, line in enumerate(lines) if i != hits[0])
     if not out.exists() or out.read_text() != text:  # rewriting it would look like a new case
         out.write_text(text)
-    expected = case.model_copy(update={"protocol": case.protocol.model_copy(update={"settled_speed": None})})
-    if load_case(out).model_dump() != expected.model_dump():
+    if load_case(out).model_dump() != without_settled_end(case).model_dump():
         raise SystemExit(f"{out}: differs from {case_path} in more than settled_speed")
     return out
 
@@ -115,8 +119,7 @@ def main() -> None:
     if args.baseline_json and args.baseline_workdir:
         ap.error("--baseline-json and --baseline-workdir are two ways to give the baseline: give one")
     case = load_case(args.case, args.sets)
-    fixed_case = case.model_copy(update={"protocol": case.protocol.model_copy(update={"settled_speed": None})})
-    baseline_parameters = fixed_case.model_dump(mode="json")
+    baseline_parameters = without_settled_end(case).model_dump(mode="json")
     lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
     if args.baseline_json:
         # checked before the lever's runs start, which take hours on the study's bench

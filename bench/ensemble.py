@@ -116,7 +116,10 @@ def noise_study(case: Path, seeds: int, first_seed: int, sets: list[str], workdi
     if jobs:
         argv += ["--jobs", str(jobs)]
     # asdem's tables go to stderr: stdout is this benchmark's JSON
-    subprocess.run(argv, cwd=REPO, check=True, stdout=sys.stderr)
+    done = subprocess.run(argv, cwd=REPO, stdout=sys.stderr)
+    if done.returncode != 0:
+        raise SystemExit(f"asdem noise of {case} in {workdir} failed (exit {done.returncode}; its message is "
+                         f"above); the seeds it finished are kept in its store and a rerun resumes")
     return json.loads(out.read_text())
 
 

@@ -113,6 +113,8 @@ def main() -> None:
                     help="advance both studies K seeds at a time, the lever first, so that a stop "
                          "(both resume seed by seed) leaves them with the same seeds")
     args = ap.parse_args()
+    if args.seeds < 2:
+        ap.error(f"--seeds must be >= 2 (an SD needs two seeds; `asdem noise` refuses fewer); got {args.seeds}")
     if args.interleave is not None and args.interleave < 1:
         ap.error(f"--interleave must be >= 1; got {args.interleave}")
 

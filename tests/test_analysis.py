@@ -3,6 +3,8 @@ anova_lm and formula OLS, leave-one-out refits, and synthetic data with known tr
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -66,13 +68,20 @@ def test_natural_units_columns(two_by_two):
     nat = two_by_two.assign(A=two_by_two.A * 0.2 + 0.5, B=two_by_two.B * 1e9 + 1.5e9)
     fit = fit_surface(nat, ["A", "B"], "y", model="interaction", levels={"A": (0.3, 0.7), "B": (5e8, 2.5e9)})
     assert fit.coded_coefficients()["A"] == pytest.approx(5.75)
-    # natural-unit coefficients equal a direct OLS on the natural columns
-    direct = smf.ols("y ~ A * B", nat).fit().params
+    # natural-unit coefficients equal the least-squares fit on the natural columns. The
+    # interaction model is saturated on the 2x2 cell means, so that fit passes through
+    # them and is solved exactly here in rationals. (A direct OLS on columns of 0.5 and
+    # 1e9 is conditioned ~1e10: statsmodels' own intercept is off by 1.2e-6 relative on
+    # one machine here, and within 1e-6 on others.)
+    cell = {(Fraction(a), Fraction(b)): Fraction(int(g.y.sum()), len(g)) for (a, b), g in nat.groupby(["A", "B"])}
+    (a1, a2), (b1, b2) = sorted({a for a, _ in cell}), sorted({b for _, b in cell})
+    ab = (cell[a2, b2] - cell[a2, b1] - cell[a1, b2] + cell[a1, b1]) / ((a2 - a1) * (b2 - b1))
+    a = (cell[a2, b1] - cell[a1, b1]) / (a2 - a1) - ab * b1
+    b = (cell[a1, b2] - cell[a1, b1]) / (b2 - b1) - ab * a1
+    exact = {"Intercept": cell[a1, b1] - a * a1 - b * b1 - ab * a1 * b1, "A": a, "B": b, "A*B": ab}
     n = fit.natural_coefficients()
-    assert n["Intercept"] == pytest.approx(direct["Intercept"])
-    assert n["A"] == pytest.approx(direct["A"])
-    assert n["B"] == pytest.approx(direct["B"])
-    assert n["A*B"] == pytest.approx(direct["A:B"])
+    for name, value in exact.items():
+        assert n[name] == pytest.approx(float(value), rel=1e-9), name
 
 
 # ---------------------------------------------------------------- BBD vs statsmodels

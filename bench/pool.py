@@ -89,7 +89,7 @@ def pool(parts: dict[str, dict]) -> dict:
         if f.get("fixed", {}).get("n") and f.get("settled", {}).get("n"):
             out["fill_steps_saved"] = 1 - f["settled"]["mean"] / f["fixed"]["mean"]
     # timings do not pool: parts run in other sittings, maybe on other machines (one
-    # machine here ran the same deck much slower than another); each part's ratio holds
+    # machine here ran the same decks 1.65-1.95x slower than another); each part's ratio holds
     out["cost_by_part"] = {name: {"core_seconds_per_run": p.get("core_seconds_per_run"),
                                   "cost_ratio": p.get("cost_ratio"), "machine": p.get("machine")}
                            for name, p in parts.items()}

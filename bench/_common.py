@@ -17,7 +17,8 @@ CASES = REPO / "cases"
 
 def cpu_model() -> str | None:
     """The processor's model and clock as Linux reports them: timings from two sittings
-    compare only on the same machine (the same decks ran 1.65-1.95x slower on one machine here than on another)."""
+    compare only on the same machine (the same decks ran 1.65-1.95x slower on one
+    machine here than on another)."""
     try:
         info = Path("/proc/cpuinfo").read_text()
     except OSError:

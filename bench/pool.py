@@ -46,6 +46,10 @@ def check_parts(parts: dict[str, dict]) -> None:
         for key in SAME:
             if part.get(key) != first.get(key):
                 raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but {first_name} has {first.get(key)!r}")
+    check_disjoint_seeds(parts)
+
+
+def check_disjoint_seeds(parts: dict[str, dict]) -> None:
     seen: dict[int, str] = {}
     for name, part in parts.items():
         for seed in seed_range(part, name):
@@ -119,8 +123,7 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
             changed = sorted(k for k in set(recorded) | set(parameters) if recorded.get(k) != parameters.get(k))
             raise SystemExit(f"{name}: its baseline is another case than {case} today (it differs in "
                              f"{', '.join(changed)})")
-    if len(parts) > 1:
-        check_parts({name: {**p, "lever": None} for name, p in parts.items()})  # disjoint seeds
+    check_disjoint_seeds(parts)
     covered = sorted(s for name, p in parts.items() for s in seed_range(p, name))
     if covered != list(seeds):
         raise SystemExit(f"the recorded baseline covers seeds {covered[0]}-{covered[-1]} ({len(covered)}), "

@@ -115,8 +115,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.seeds < 2:
         ap.error(f"--seeds must be >= 2 (an SD needs two seeds; `asdem noise` refuses fewer); got {args.seeds}")
-    if args.interleave is not None and args.interleave < 1:
-        ap.error(f"--interleave must be >= 1; got {args.interleave}")
+    if args.interleave is not None and args.interleave < 2:
+        # each step is an `asdem noise --seeds K`, and a noise study needs two seeds
+        ap.error(f"--interleave must be >= 2 (each step runs a noise study of K seeds, and "
+                 f"`asdem noise` refuses fewer than 2); got {args.interleave}")
 
     if args.baseline_json and args.baseline_workdir:
         ap.error("--baseline-json and --baseline-workdir are two ways to give the baseline: give one")

@@ -130,3 +130,14 @@ def test_a_recorded_baseline_of_other_seeds_or_another_case_is_refused():
     other = {"name": "demo", "protocol": {"fill_duration": 0.1}}
     with pytest.raises(SystemExit, match="another case than cases/demo.toml today .it differs in protocol"):
         pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_005), other)
+
+
+@pytest.mark.parametrize("argv, message", [(["--seeds", "1"], "--seeds must be >= 2"),
+                                           (["--seeds", "4", "--interleave", "1"], "--interleave must be >= 2")])
+def test_fillend_refuses_a_noise_study_of_one_seed_before_any_run(tmp_path, argv, message):
+    # `asdem noise` refuses --seeds 1; each interleaved step is a noise study of K seeds,
+    # so K = 1 used to start the bench and end it at its first step
+    done = subprocess.run([sys.executable, str(REPO / "bench" / "fillend.py"), *argv,
+                           "--workdir", str(tmp_path / "w")], capture_output=True, text=True)
+    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "w").exists()

@@ -405,3 +405,14 @@ def test_envelope_equals_scipy_hilbert():
 def test_unknown_gate_is_refused():
     with pytest.raises(ConfigError, match="indices.gate"):
         IndexSettings.from_mapping({"gate": "three_cycles"})
+
+
+def test_every_index_setting_is_documented_with_its_default():
+    from dataclasses import fields
+
+    from doc_tables import documented_defaults
+
+    rows = documented_defaults("indices.md")
+    for f in fields(IndexSettings):
+        assert f.name in rows, f"docs/indices.md does not document indices.{f.name}"
+        assert rows[f.name] == f.default, f"indices.{f.name}: docs {rows[f.name]!r}, code {f.default!r}"

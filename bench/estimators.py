@@ -6,8 +6,9 @@ read again from the same finished seeds (no LIGGGHTS run).
 Each DIR holds finished case directories of one case over several packing seeds (e.g. the
 ``cases/`` of an ``asdem noise`` work directory, or directories given one by one). For
 each estimator configuration (detection fraction of the first wave x gate definition x
-picker) it prints, per index, the mean, SD and CV over the seeds (JSON). Re-reading
-records keeps the realisation, so the configurations are compared on the same seeds.
+cycle hysteresis x picker) it prints, per index, the mean, SD and CV over the seeds
+(JSON). Re-reading records keeps the realisation, so the configurations are compared on
+the same seeds.
 """
 
 from __future__ import annotations
@@ -27,9 +28,10 @@ from orchestrator.indices import GATES, PICKERS, IndexSettings, compute_indices 
 from orchestrator.noise import summarize  # noqa: E402
 
 
-DETECT_FRACTIONS = (0.01, 0.02, 0.05, 0.2)
+DETECT_FRACTIONS = (0.01, 0.02, 0.05, 0.1, 0.2)
 GATE_PERIODS = (8.0, 16.0)
 RECORD_FLOORS = (0.002, 0.005, 0.01, 0.02)
+CYCLE_HYSTERESES = (0.05, 0.1, 0.2)
 
 
 def case_dirs(paths: list[Path]) -> list[Path]:
@@ -71,6 +73,10 @@ def main() -> None:
                   f"threshold {f:g} x record max") for f in RECORD_FLOORS]
     variants.append(({"threshold_basis": "first_wave", "threshold_floor": 0.01, "gate_periods": 16.0},
                      "threshold 0.01 x first wave (the earlier default)"))
+    # a cycle counts only swings past this fraction of the record's largest: a notch in a
+    # lobe no longer ends the cycle-counting gates early
+    variants += [({"detect_fraction": d, "cycle_hysteresis": h}, f"detect {d:g}, cycle hysteresis {h:g}")
+                 for d, h in itertools.product(DETECT_FRACTIONS[2:], CYCLE_HYSTERESES)]
     for changes, label in variants:
         per = {f"velocity_{p}": [] for p in PICKERS}
         per.update({f"frequency_{g}": [] for g in GATES})

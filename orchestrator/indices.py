@@ -29,7 +29,8 @@ Definitions (full discussion in ``docs/indices.md``):
   ``first_extremum``, from the ``peak_fraction`` pick, since a gate must start at an
   onset) to the end of the first full cycle: the first zero crossing after the first
   peak, then (after the signal has passed ``-p * threshold level``, a hysteresis that
-  ignores noise wiggles) the next zero crossing. Tukey taper (``tukey_alpha``),
+  ignores noise wiggles; ``cycle_hysteresis x A_max`` when that is higher, which also
+  ignores a notch in a lobe) the next zero crossing. Tukey taper (``tukey_alpha``),
   zero-padded to the smallest FFT-friendly length ``>= max(n, 1 / (dt *
   frequency_resolution))``, i.e. bins at most ``frequency_resolution`` apart.
 - **Dominant frequency**: the maximum of the amplitude spectrum within
@@ -65,6 +66,9 @@ min_gate_samples       8               fewer gate samples: flag ``gate_short``
 baseline               ``"mean"``      ``"mean"`` or ``"linear"`` (used by signals.py)
 gate                   ``"two_cycles"`` first-wave gate (``GATES``; all are computed)
 gate_periods           8.0             length of the ``drive_periods`` gate (periods)
+cycle_hysteresis       0.0             a swing counts in a gate's cycle once it
+                                       passes this fraction of A_max (0: the
+                                       threshold level)
 =====================  ==============  ================================================
 
 Default picker: ``threshold``. It is the literal reading of "first arrival" (the first
@@ -136,6 +140,7 @@ class IndexSettings:
     gate: str = "two_cycles"
     gate_periods: float = 8.0
     threshold_basis: str = "record_max"
+    cycle_hysteresis: float = 0.0
 
     def __post_init__(self) -> None:
         if self.picker not in PICKERS:
@@ -155,6 +160,8 @@ class IndexSettings:
             v = getattr(self, name)
             if not 0 < v < 1:
                 raise ConfigError(f"indices.{name} must be in (0, 1); got {v!r}")
+        if not 0 <= self.cycle_hysteresis < 1:
+            raise ConfigError(f"indices.cycle_hysteresis must be in [0, 1); got {self.cycle_hysteresis!r}")
         if not 0 <= self.tukey_alpha <= 1:
             raise ConfigError(f"indices.tukey_alpha must be in [0, 1]; got {self.tukey_alpha!r}")
         if not 0 <= self.spectrum_min_ratio < self.spectrum_max_ratio:
@@ -685,7 +692,11 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
         flags["low_snr"] = f"signal-to-noise ratio {snr:.3g} < {settings.min_snr:g}"
 
     gate_start = arrivals["peak_fraction"] if settings.picker == "first_extremum" else arrival
-    windows = first_wave_gates(t, s, fw, gate_start, level, frequency, settings.gate_periods)
+    # a swing shallower than the hysteresis is not a half cycle: by default any swing past
+    # the threshold level; cycle_hysteresis raises it so that a notch in a lobe (a dip that
+    # does not reach it) does not end the gate a cycle early (docs/indices.md)
+    hysteresis = max(level, settings.cycle_hysteresis * fw.record_max)
+    windows = first_wave_gates(t, s, fw, gate_start, hysteresis, frequency, settings.gate_periods)
     gates: dict[str, tuple[float, float, float]] = {}
     for name, (g0, g1, _) in windows.items():
         _, amp, _ = amplitude_spectrum(s[g0 : g1 + 1], dt, settings.tukey_alpha, settings.frequency_resolution, nfft)

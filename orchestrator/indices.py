@@ -27,10 +27,11 @@ Definitions (full discussion in ``docs/indices.md``):
 - **Velocity** of a picker: ``path_length / arrival``.
 - **Gate** for the first-wave spectrum: from the selected pick (for
   ``first_extremum``, from the ``peak_fraction`` pick, since a gate must start at an
-  onset) to the end of the first full cycle: the first zero crossing after the first
-  peak, then (after the signal has passed ``-p * threshold level``, a hysteresis that
-  ignores noise wiggles; ``cycle_hysteresis x A_max`` when that is higher, which also
-  ignores a notch in a lobe) the next zero crossing. Tukey taper (``tukey_alpha``),
+  onset) to the end of the ``gate``'s wave: by default (``two_cycles``) the second full
+  cycle after the first peak. A cycle: the next zero crossing, then (after the signal
+  has passed ``-p * threshold level``, a hysteresis that ignores noise wiggles;
+  ``cycle_hysteresis x A_max`` when that is higher, which also ignores a notch in a
+  lobe) the next zero crossing. Other gates: ``GATES``. Tukey taper (``tukey_alpha``),
   zero-padded to the smallest FFT-friendly length ``>= max(n, 1 / (dt *
   frequency_resolution))``, i.e. bins at most ``frequency_resolution`` apart.
 - **Dominant frequency**: the maximum of the amplitude spectrum within
@@ -479,14 +480,6 @@ def cycles_end(ps: np.ndarray, k: int, hysteresis: float, cycles: int) -> tuple[
     return j, True
 
 
-def first_cycle_gate(t: np.ndarray, s: np.ndarray, fw: FirstWave, start: float,
-                     hysteresis: float) -> tuple[int, int, bool]:
-    """Gate indices ``(i0, i1, complete)`` from ``start`` to the end of the first cycle."""
-    i0 = max(int(np.searchsorted(t, start, side="right")) - 1, 0)
-    i1, complete = cycles_end(fw.polarity * s, fw.peak_index, hysteresis, 1)
-    return i0, i1, complete
-
-
 def envelope(x: np.ndarray) -> np.ndarray:
     """Amplitude envelope ``|x + i H(x)|`` (Hilbert transform by FFT, as
     ``scipy.signal.hilbert``, which costs half a second to import)."""
@@ -530,8 +523,8 @@ def first_wave_gates(t: np.ndarray, s: np.ndarray, fw: FirstWave, start: float, 
                      drive_frequency: float, periods: float) -> dict[str, tuple[int, int, bool]]:
     """Every gate definition's ``(i0, i1, complete)``, all starting at ``start`` (an onset):
 
-    - ``one_cycle``: to the end of the first full cycle after the first peak (the default);
-    - ``two_cycles``: to the end of the second full cycle;
+    - ``one_cycle``: to the end of the first full cycle after the first peak;
+    - ``two_cycles``: to the end of the second full cycle (the default);
     - ``envelope``: to the end of the first strong wave packet (``envelope_end``);
     - ``drive_periods``: ``periods`` drive periods long.
     """

@@ -76,7 +76,7 @@ def main() -> None:
     # a cycle counts only swings past this fraction of the record's largest: a notch in a
     # lobe no longer ends the cycle-counting gates early
     variants += [({"detect_fraction": d, "cycle_hysteresis": h}, f"detect {d:g}, cycle hysteresis {h:g}")
-                 for d, h in itertools.product(DETECT_FRACTIONS[2:], CYCLE_HYSTERESES)]
+                 for d, h in itertools.product(DETECT_FRACTIONS, CYCLE_HYSTERESES) if d >= 0.05]
     for changes, label in variants:
         per = {f"velocity_{p}": [] for p in PICKERS}
         per.update({f"frequency_{g}": [] for g in GATES})

@@ -19,7 +19,9 @@ so it is another realisation of the packing, and it is judged as an ensemble
 seconds per run (meaningful only on an idle machine). A baseline study already run (same
 case, seeds and overrides, e.g. by `asdem noise`) is reused with ``--baseline-workdir``;
 one recorded only in this benchmark's JSON (its runs gone with the machine they ran on),
-with ``--baseline-json`` (one or more parts on disjoint seeds, pooled: bench/pool.py).
+with ``--baseline-json`` (one or more parts on disjoint seeds, pooled: bench/pool.py),
+which must have been read with the lever's index settings (both sides' are recorded: a
+first-wave frequency read with another detection level is another number).
 A case that ships a settled end (cases/study-bench.toml) gets its fixed baseline from a
 copy without its ``settled_speed`` line, written beside the baseline's study. JSON on stdout,
 with each seed's values (to pool it with a part on other seeds: bench/pool.py).
@@ -125,10 +127,16 @@ def main() -> None:
     case = load_case(args.case, args.sets)
     baseline_parameters = without_settled_end(case).model_dump(mode="json")
     lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
+    # what each side's records are read with (a first-wave frequency read otherwise is
+    # another number), recorded so that a later lever is judged against these runs alike
+    read_with = {"fixed": cfg.effective_index_settings(case),
+                 "settled": cfg.effective_index_settings(load_case(args.case, lever_sets))}
     if args.baseline_json:
         # checked before the lever's runs start, which take hours on the study's bench
         base = recorded_baseline(read_parts(args.baseline_json), str(args.case), args.sets,
-                                 range(args.first_seed, args.first_seed + args.seeds), baseline_parameters)
+                                 range(args.first_seed, args.first_seed + args.seeds), baseline_parameters,
+                                 read_with["settled"])
+        read_with["fixed"] = base["index_settings"]
         base_dir = None
         lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
     else:
@@ -151,7 +159,7 @@ def main() -> None:
           "set": args.sets, "lever": lever_sets,
           "baseline_workdir": str(base_dir) if base_dir else None,
           "baseline_json": [str(p) for p in args.baseline_json] or None,
-          "baseline_parameters": baseline_parameters,
+          "baseline_parameters": baseline_parameters, "index_settings": read_with,
           "fill_steps": steps, "fill_steps_saved": saved,
           **compare(base, lever),
           # each seed's values, so that a later part on other seeds can be pooled with this

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -28,8 +29,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from _common import emit  # noqa: E402
 from ensemble import RUN_BY_RUN_PCT, ensemble_test, pool_summaries  # noqa: E402
 
+from orchestrator.indices import IndexSettings  # noqa: E402
+
 # what must be the same in every part for the parts to be one study
 SAME = ("benchmark", "case", "set", "lever")
+# bench/fillend.py results written before 2026-12-17 do not record the index settings
+# their records were read with: these defaults of the time (docs/noise.md#index-estimators)
+# under the case's own [indices], which they record in baseline_parameters
+LEGACY_INDEX_DEFAULTS = {"detect_fraction": 0.05, "cycle_hysteresis": 0.0}
 
 
 def seed_range(part: dict, name: str) -> range:
@@ -39,6 +46,23 @@ def seed_range(part: dict, name: str) -> range:
         raise SystemExit(f"{name}: no first_seed and seeds: not a bench/fillend.py result") from None
 
 
+def read_with(part: dict, side: str, name: str) -> dict:
+    """The index settings (every one) that a part's ``side``, "fixed" or "settled", was
+    read with."""
+    if "index_settings" in part:
+        return part["index_settings"][side]
+    if any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
+        raise SystemExit(f"{name}: it overrides index settings but does not record what its records "
+                         "were read with (written before 2026-12-17): it cannot be compared")
+    given = {k: v for k, v in ((part.get("baseline_parameters") or {}).get("indices") or {}).items()
+             if v is not None}
+    return asdict(IndexSettings.from_mapping({**LEGACY_INDEX_DEFAULTS, **given}))
+
+
+def differing(a: dict, b: dict) -> list[str]:
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
 def check_parts(parts: dict[str, dict]) -> None:
     """Refuse parts that are not one lever on disjoint seeds, naming the file and field."""
     (first_name, first), *rest = parts.items()
@@ -46,6 +70,13 @@ def check_parts(parts: dict[str, dict]) -> None:
         for key in SAME:
             if part.get(key) != first.get(key):
                 raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but {first_name} has {first.get(key)!r}")
+        for s in ("fixed", "settled"):
+            theirs, ours = read_with(first, s, first_name), read_with(part, s, name)
+            if changed := differing(theirs, ours):
+                raise SystemExit(f"{name}: its {s} side was read with "
+                                 + ", ".join(f"indices.{k} = {ours.get(k)!r}" for k in changed)
+                                 + f", {first_name}'s with " + ", ".join(repr(theirs.get(k)) for k in changed)
+                                 + ": their indices are not the same numbers")
     check_disjoint_seeds(parts)
 
 
@@ -101,14 +132,18 @@ def pool(parts: dict[str, dict]) -> dict:
 
 
 def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds: range,
-                      parameters: dict | None = None) -> dict:
+                      parameters: dict | None = None, index_settings: dict | None = None) -> dict:
     """The baseline (fixed-fill) side of earlier bench/fillend.py results, pooled, in the
     shape of an `asdem noise` result as far as ensemble.compare reads it: each index's
     n, mean and SD, the seeds' own values where the part kept them, the fill steps (no
-    timings: they were measured in other sittings). The parts must be of ``case`` with
-    the overrides ``sets``, of the fixed-fill case ``parameters`` (where a part recorded
-    them: earlier ones did not), and together cover exactly ``seeds``, so that a new
-    lever is judged on the seeds and the case the baseline ran."""
+    timings: they were measured in other sittings), the index settings it was read with.
+    The parts must be of ``case`` with the overrides ``sets``, of the fixed-fill case
+    ``parameters`` (where a part recorded them: earlier ones did not), read with the new
+    lever's ``index_settings``, and together cover exactly ``seeds``, so that a new lever
+    is judged on the seeds, the case and the reading the baseline ran (without
+    ``index_settings``, the parts must agree with the first)."""
+    first_name, first = next(iter(parts.items()))
+    reading = index_settings if index_settings is not None else read_with(first, "fixed", first_name)
     for name, part in parts.items():
         if part.get("benchmark") != "fillend":
             raise SystemExit(f"{name}: benchmark = {part.get('benchmark')!r}: not a bench/fillend.py result")
@@ -123,17 +158,26 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
             changed = sorted(k for k in set(recorded) | set(parameters) if recorded.get(k) != parameters.get(k))
             raise SystemExit(f"{name}: its baseline is another case than {case} today (it differs in "
                              f"{', '.join(changed)})")
+        theirs = read_with(part, "fixed", name)
+        if changed := differing(theirs, reading):
+            raise SystemExit(
+                f"{name}: its baseline was read with "
+                + ", ".join(f"indices.{k} = {theirs.get(k)!r}" for k in changed)
+                + ", this study with " + ", ".join(repr(reading.get(k)) for k in changed)
+                + ": the indices would not compare. Read the lever alike ("
+                + " ".join(f"--lever indices.{k}={theirs.get(k)!r}" for k in changed)
+                + ") or run the baseline again")
     check_disjoint_seeds(parts)
     covered = sorted(s for name, p in parts.items() for s in seed_range(p, name))
     if covered != list(seeds):
         raise SystemExit(f"the recorded baseline covers seeds {covered[0]}-{covered[-1]} ({len(covered)}), "
                          f"this study seeds {seeds.start}-{seeds.stop - 1} ({len(seeds)}): they must be the same")
-    first = next(iter(parts.values()))
     summary = {index: pool_summaries([side(p["tests"][index], 0, name, index) for name, p in parts.items()])
                for index in first["tests"]}
     runs = [run for p in parts.values() for run in p.get("runs", {}).get("fixed", [])]
     # no core seconds: the recorded runs' sittings are not this one, so no cost ratio
     return {"summary": summary, "runs": runs, "recorded_in": list(parts),
+            "index_settings": reading,
             "fill_steps": pool_counts([p["fill_steps"]["fixed"] for p in parts.values()]),
             "core_seconds_per_run": None}
 
@@ -165,10 +209,11 @@ def main() -> None:
         ap.error("give at least two parts to pool")
     parts = read_parts(args.parts)
     check_parts(parts)
-    first = next(iter(parts.values()))
+    first_name, first = next(iter(parts.items()))
     emit({"benchmark": "pool", "pooled": first["benchmark"], "case": first["case"], "set": first["set"],
           "lever": first["lever"], "parts": [{"path": name, "first_seed": p["first_seed"], "seeds": p["seeds"]}
                                              for name, p in parts.items()],
+          "index_settings": {s: read_with(first, s, first_name) for s in ("fixed", "settled")},
           "seeds": sum(p["seeds"] for p in parts.values()), **pool(parts)})
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -25,7 +25,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from orchestrator import config as cfg
 from orchestrator.design import Design, Factor
 from orchestrator.errors import ConfigError
-from orchestrator.indices import IndexSettings
 from orchestrator.render import render_case, render_packing
 
 #: Seed offset between repeats of one design point (centre points), see design_cases.
@@ -389,7 +388,7 @@ class PlannedCase:
     @property
     def index_settings(self) -> dict[str, Any]:
         """The complete index settings (every default filled in) its result must be computed with."""
-        return asdict(IndexSettings.from_mapping(cfg.index_settings_json(self.case)))
+        return cfg.effective_index_settings(self.case)
 
     @property
     def result_key(self) -> str:

@@ -16,6 +16,7 @@ import json
 import math
 import re
 import tomllib
+from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -790,6 +791,12 @@ def index_settings_json(case: Case) -> dict[str, Any]:
     """The case's ``[indices]`` settings as given (case.json's ``"indices"``); defaults are
     filled in by the indices module."""
     return case.indices.model_dump(mode="json", exclude_none=True)
+
+
+def effective_index_settings(case: Case) -> dict[str, Any]:
+    """Every index setting the case's records are read with, defaults filled in: what a
+    result must be recomputed for when it changes (a default changes with asdem)."""
+    return asdict(IndexSettings.from_mapping(index_settings_json(case)))
 
 
 def canonical_parameters(case: Case) -> dict[str, Any]:

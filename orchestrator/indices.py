@@ -50,7 +50,8 @@ threshold_k            5.0             threshold = k x pre-trigger RMS noise ...
 threshold_floor        0.002           ... but at least this fraction of A_max
 threshold_basis        ``"record_max"`` ... or of A1 (``"first_wave"``)
 peak_fraction          0.1             fraction of A1 for the ``peak_fraction`` picker
-detect_fraction        0.05            first wave must reach this fraction of A_max
+detect_fraction        0.1             first wave must reach this fraction of A_max
+                                       (above the precursor lobes: docs/indices.md)
 aic_window             1.0             AIC window starts this many drive periods
                                        before the threshold pick
 tukey_alpha            0.25            Tukey taper parameter of the gate (0 = box)
@@ -67,7 +68,7 @@ min_gate_samples       8               fewer gate samples: flag ``gate_short``
 baseline               ``"mean"``      ``"mean"`` or ``"linear"`` (used by signals.py)
 gate                   ``"two_cycles"`` first-wave gate (``GATES``; all are computed)
 gate_periods           8.0             length of the ``drive_periods`` gate (periods)
-cycle_hysteresis       0.0             a swing counts in a gate's cycle once it
+cycle_hysteresis       0.1             a swing counts in a gate's cycle once it
                                        passes this fraction of A_max (0: the
                                        threshold level)
 =====================  ==============  ================================================
@@ -127,7 +128,7 @@ class IndexSettings:
     threshold_k: float = 5.0
     threshold_floor: float = 0.002
     peak_fraction: float = 0.1
-    detect_fraction: float = 0.05
+    detect_fraction: float = 0.1
     aic_window: float = 1.0
     tukey_alpha: float = 0.25
     frequency_resolution: float = 50.0
@@ -141,7 +142,7 @@ class IndexSettings:
     gate: str = "two_cycles"
     gate_periods: float = 8.0
     threshold_basis: str = "record_max"
-    cycle_hysteresis: float = 0.0
+    cycle_hysteresis: float = 0.1
 
     def __post_init__(self) -> None:
         if self.picker not in PICKERS:
@@ -685,9 +686,10 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
         flags["low_snr"] = f"signal-to-noise ratio {snr:.3g} < {settings.min_snr:g}"
 
     gate_start = arrivals["peak_fraction"] if settings.picker == "first_extremum" else arrival
-    # a swing shallower than the hysteresis is not a half cycle: by default any swing past
-    # the threshold level; cycle_hysteresis raises it so that a notch in a lobe (a dip that
-    # does not reach it) does not end the gate a cycle early (docs/indices.md)
+    # a swing shallower than the hysteresis is not a half cycle: it must pass the threshold
+    # level and cycle_hysteresis x A_max (10 %, as high as a first wave must be), so that
+    # a notch in a lobe (a dip that does not reach it) does not end the gate a cycle early
+    # (docs/indices.md)
     hysteresis = max(level, settings.cycle_hysteresis * fw.record_max)
     windows = first_wave_gates(t, s, fw, gate_start, hysteresis, frequency, settings.gate_periods)
     gates: dict[str, tuple[float, float, float]] = {}

@@ -8,11 +8,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 
 from orchestrator import noise
+from orchestrator.indices import IndexSettings
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "bench"))
@@ -130,6 +132,49 @@ def test_a_recorded_baseline_of_other_seeds_or_another_case_is_refused():
     other = {"name": "demo", "protocol": {"fill_duration": 0.1}}
     with pytest.raises(SystemExit, match="another case than cases/demo.toml today .it differs in protocol"):
         pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_005), other)
+
+
+# today's reading and the one before 2026-12-17, spelled out so that a later change of a
+# default does not change what these tests check
+READ_NOW = asdict(IndexSettings(detect_fraction=0.1, cycle_hysteresis=0.1))
+READ_BEFORE = asdict(IndexSettings(detect_fraction=0.05, cycle_hysteresis=0.0))
+
+
+def test_a_recorded_baseline_read_with_other_index_settings_is_refused_naming_the_lever_that_reads_alike():
+    values = seed_values()
+    params = {"name": "demo", "protocol": {"fill_duration": 0.15}, "indices": {"picker": None}}
+    # written before 2026-12-17: no index_settings; read with the defaults of the time
+    old = {"a.json": part(200_001, values[:4], values[:4], params)}
+    assert pool.read_with(old["a.json"], "fixed", "a.json") == READ_BEFORE
+    with pytest.raises(SystemExit, match=r"a.json: its baseline was read with indices.cycle_hysteresis = 0.0, "
+                                         r"indices.detect_fraction = 0.05, this study with 0.1, 0.1.*"
+                                         r"--lever indices.cycle_hysteresis=0.0 --lever indices.detect_fraction=0.05"):
+        pool.recorded_baseline(old, "cases/demo.toml", [], range(200_001, 200_005), params, READ_NOW)
+    assert pool.recorded_baseline(old, "cases/demo.toml", [], range(200_001, 200_005), params,
+                                  READ_BEFORE)["index_settings"] == READ_BEFORE
+    # a part that records its reading is judged by it; pooled with an old one, refused
+    new = {**part(200_005, values[4:], values[4:], params), "index_settings": {"fixed": READ_NOW, "settled": READ_NOW}}
+    assert pool.recorded_baseline({"b.json": new}, "cases/demo.toml", [], range(200_005, 200_009), params,
+                                  READ_NOW)["index_settings"] == READ_NOW
+    with pytest.raises(SystemExit, match="b.json: its baseline was read with indices.cycle_hysteresis = 0.1"):
+        pool.recorded_baseline({**old, "b.json": new}, "cases/demo.toml", [], range(200_001, 200_009), params)
+    with pytest.raises(SystemExit, match="b.json: its fixed side was read with indices.cycle_hysteresis = 0.1, "
+                                         "indices.detect_fraction = 0.1, a.json's with 0.0, 0.05"):
+        pool.check_parts({**old, "b.json": new})
+
+
+def test_fillend_refuses_the_recorded_study_bench_baseline_for_a_lever_read_otherwise_before_any_run(tmp_path):
+    # the three recorded parts of the study's bench were read at 5 % detection, no hysteresis
+    parts = [REPO / "bench" / "results" / f"fillend-study-bench-{p}-2026-12-17{s}.json"
+             for p, s in (("4seeds-partial", ""), ("seeds-5-6", "b"), ("seeds-7-8", ""))]
+    argv = [sys.executable, str(REPO / "bench" / "fillend.py"), "--case", "cases/study-bench.toml",
+            "--settled-speed", "0.01", "--seeds", "8", "--workdir", str(tmp_path / "w"),
+            *[a for p in parts for a in ("--baseline-json", str(p))],
+            "--lever", "indices.detect_fraction=0.1", "--lever", "indices.cycle_hysteresis=0.1"]
+    done = subprocess.run(argv, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr
+    assert "its baseline was read with indices.cycle_hysteresis = 0.0, indices.detect_fraction = 0.05" in done.stderr
+    assert not (tmp_path / "w").exists()
 
 
 @pytest.mark.parametrize("argv, message", [(["--seeds", "1"], "--seeds must be >= 2"),

@@ -428,12 +428,13 @@ def test_a_notch_in_a_lobe_counts_as_a_cycle_unless_cycle_hysteresis_skips_it():
     sig = make_signal(force, npre=npre)
     ends = {h: compute_indices(sig, L, DRIVE, {"cycle_hysteresis": h}).gates["two_cycles"][1] - t0
             for h in (0.0, 0.05, 0.1)}
-    # the default hysteresis (the threshold level, 0.2 % of A_max) takes the dip for a half
-    # cycle, and so does 5 %; at 10 % the dip is part of the lobe and the gate ends two
-    # whole cycles after the onset
+    # no hysteresis beyond the threshold level (0.2 % of A_max) takes the dip for a half
+    # cycle, and so does 5 %; at 10 % (the default) the dip is part of the lobe and the
+    # gate ends two whole cycles after the onset
     assert ends[0.0] == pytest.approx(1.3 * T, abs=3 * DT)
     assert ends[0.05] == pytest.approx(1.3 * T, abs=3 * DT)
     assert ends[0.1] == pytest.approx(2.0 * T, abs=3 * DT)
+    assert compute_indices(sig, L, DRIVE).gates["two_cycles"][1] - t0 == ends[0.1]
     for bad in (1.0, -0.1):
         with pytest.raises(ConfigError, match="indices.cycle_hysteresis"):
             IndexSettings.from_mapping({"cycle_hysteresis": bad})
@@ -452,20 +453,22 @@ def study_bench_indices(seed: int, **changes):
 def test_study_bench_first_wave_read_alike_on_two_packings_once_precursor_and_notch_are_skipped():
     # Two real records of the study's bench (seeds 200005 and 200006). Both have a precursor
     # lobe before the main arrival, at 2.8 % and 5.3 % of A_max, and 200006 a notch after it.
-    # At the default 5 % detection the second seed's first wave is its precursor, so its
-    # two-cycle gate spans other lobes and its frequency is another feature's.
-    default = {s: study_bench_indices(s) for s in (200005, 200006)}
-    a, b = default[200005], default[200006]
+    # At 5 % detection with no cycle hysteresis (the defaults until 2026-12-17) the second
+    # seed's first wave is its precursor, so its two-cycle gate spans other lobes and its
+    # frequency is another feature's.
+    before = {s: study_bench_indices(s, detect_fraction=0.05, cycle_hysteresis=0.0) for s in (200005, 200006)}
+    a, b = before[200005], before[200006]
     assert b.first_peak_time < a.first_peak_time - 50e-6  # a lobe earlier
     assert abs(b.first_peak_amplitude) < 0.1 * abs(a.first_peak_amplitude)
     assert b.dominant_frequency > 1.4 * a.dominant_frequency
-    # first wave = the first lobe past 10 % of A_max; a cycle = swings past 10 %
+    # first wave = the first lobe past 10 % of A_max; a cycle = swings past 10 %: the defaults
     robust = {s: study_bench_indices(s, detect_fraction=0.1, cycle_hysteresis=0.1)
               for s in (200005, 200006)}
+    assert all(study_bench_indices(s).dominant_frequency == robust[s].dominant_frequency for s in robust)
     a, b = robust[200005], robust[200006]
     assert a.first_peak_amplitude < 0 and b.first_peak_amplitude < 0  # the main lobe, both
     assert abs(a.first_peak_time - b.first_peak_time) < 10e-6
     assert abs(a.gate.end - b.gate.end) < 30e-6  # the same four lobes
     assert abs(a.dominant_frequency / b.dominant_frequency - 1) < 0.15
     # velocity: the threshold pick does not depend on which lobe is the first wave
-    assert a.velocity == default[200005].velocity and b.velocity == default[200006].velocity
+    assert a.velocity == before[200005].velocity and b.velocity == before[200006].velocity

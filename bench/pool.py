@@ -2,8 +2,8 @@
 
     python bench/pool.py PART.json PART.json [...]
 
-Each PART.json is the output of `bench/fillend.py` (or `bench/ensemble.py`) for the same
-case, overrides and lever, on its own seeds (``--first-seed``, ``--seeds``): seeds 1-4 in
+Each PART.json is the output of `bench/fillend.py` for the same case, overrides, lever and
+index settings, on its own seeds (``--first-seed``, ``--seeds``): seeds 1-4 in
 one sitting and 5-8 in another, say, when the first sitting's runs are gone. The pooled
 n, mean and SD of every index on each side are computed from the parts' own n, mean and
 SD (bench/ensemble.py ``pool_summaries``: exactly what the eight runs' values would
@@ -31,7 +31,8 @@ from ensemble import RUN_BY_RUN_PCT, ensemble_test, pool_summaries  # noqa: E402
 
 from orchestrator.indices import IndexSettings  # noqa: E402
 
-# what must be the same in every part for the parts to be one study
+# what must be the same in every part for the parts to be one study (and the index
+# settings its records were read with: read_with)
 SAME = ("benchmark", "case", "set", "lever")
 # bench/fillend.py results written before 2026-12-17 do not record the index settings
 # their records were read with: these defaults of the time (docs/noise.md#index-estimators)
@@ -59,6 +60,15 @@ def read_with(part: dict, side: str, name: str) -> dict:
     return asdict(IndexSettings.from_mapping({**LEGACY_INDEX_DEFAULTS, **given}))
 
 
+def identity(part: dict, key: str):
+    """What a part's ``key`` says about its runs: for "set" and "lever", the overrides but
+    the index settings, which change only how the runs are read (read_with checks those)."""
+    value = part.get(key)
+    if key in ("set", "lever") and value is not None:
+        return [o for o in value if not o.startswith("indices.")]
+    return value
+
+
 def differing(a: dict, b: dict) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
@@ -68,7 +78,7 @@ def check_parts(parts: dict[str, dict]) -> None:
     (first_name, first), *rest = parts.items()
     for name, part in rest:
         for key in SAME:
-            if part.get(key) != first.get(key):
+            if identity(part, key) != identity(first, key):
                 raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but {first_name} has {first.get(key)!r}")
         for s in ("fixed", "settled"):
             theirs, ours = read_with(first, s, first_name), read_with(part, s, name)
@@ -147,15 +157,17 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
     for name, part in parts.items():
         if part.get("benchmark") != "fillend":
             raise SystemExit(f"{name}: benchmark = {part.get('benchmark')!r}: not a bench/fillend.py result")
-        for key, want in (("case", case), ("set", sets)):
-            if part.get(key) != want:
-                raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but this study's is {want!r}")
+        if part.get("case") != case:
+            raise SystemExit(f"{name}: case = {part.get('case')!r}, but this study's is {case!r}")
+        if identity(part, "set") != identity({"set": sets}, "set"):
+            raise SystemExit(f"{name}: set = {part.get('set')!r}, but this study's is {sets!r}")
         recorded = part.get("baseline_parameters")
         if recorded is None:
             print(f"warning: {name} does not record its baseline's case parameters; "
                   f"that it is the same case as {case} is not checked", file=sys.stderr)
-        elif parameters is not None and recorded != parameters:
-            changed = sorted(k for k in set(recorded) | set(parameters) if recorded.get(k) != parameters.get(k))
+        # the case's [indices] is how its runs were read: compared in full below
+        elif parameters is not None and (changed := differing({**recorded, "indices": None},
+                                                                {**parameters, "indices": None})):
             raise SystemExit(f"{name}: its baseline is another case than {case} today (it differs in "
                              f"{', '.join(changed)})")
         theirs = read_with(part, "fixed", name)

@@ -161,6 +161,15 @@ def test_a_recorded_baseline_read_with_other_index_settings_is_refused_naming_th
     with pytest.raises(SystemExit, match="b.json: its fixed side was read with indices.cycle_hysteresis = 0.1, "
                                          "indices.detect_fraction = 0.1, a.json's with 0.0, 0.05"):
         pool.check_parts({**old, "b.json": new})
+    # a later part that reads its lever like the old one (`--lever indices...`, `--set
+    # indices...`) is the same study: index overrides are checked as the reading
+    alike = {**part(200_005, values[4:], values[4:], {**params, "indices": {"detect_fraction": 0.05}}),
+             "lever": ["protocol.settled_speed=0.05", "indices.detect_fraction=0.05", "indices.cycle_hysteresis=0"],
+             "index_settings": {"fixed": READ_BEFORE, "settled": READ_BEFORE}}
+    pool.check_parts({**old, "b.json": alike})
+    base = pool.recorded_baseline({**old, "b.json": alike}, "cases/demo.toml", [], range(200_001, 200_009),
+                                  {**params, "indices": {"cycle_hysteresis": 0.0}}, READ_BEFORE)
+    assert base["index_settings"] == READ_BEFORE and len(base["runs"]) == 8
 
 
 def test_fillend_refuses_the_recorded_study_bench_baseline_for_a_lever_read_otherwise_before_any_run(tmp_path):

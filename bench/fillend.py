@@ -44,6 +44,7 @@ from pool import read_parts, recorded_baseline  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator.config import load_case  # noqa: E402
+from orchestrator.errors import AsdemError  # noqa: E402
 
 
 def fill_steps(study: dict, fixed: int) -> list[int]:
@@ -124,19 +125,21 @@ def main() -> None:
 
     if args.baseline_json and args.baseline_workdir:
         ap.error("--baseline-json and --baseline-workdir are two ways to give the baseline: give one")
-    case = load_case(args.case, args.sets)
-    baseline_parameters = without_settled_end(case).model_dump(mode="json")
     lever_sets = [*args.sets, f"protocol.settled_speed={args.settled_speed!r}", *args.lever]
+    try:
+        case, lever_case = load_case(args.case, args.sets), load_case(args.case, lever_sets)
+    except AsdemError as exc:
+        ap.error(str(exc))
+    baseline_parameters = without_settled_end(case).model_dump(mode="json")
     # what each side's records are read with (a first-wave frequency read otherwise is
     # another number), recorded so that a later lever is judged against these runs alike
-    read_with = {"fixed": cfg.effective_index_settings(case),
-                 "settled": cfg.effective_index_settings(load_case(args.case, lever_sets))}
+    reading = {"fixed": cfg.effective_index_settings(case), "settled": cfg.effective_index_settings(lever_case)}
     if args.baseline_json:
         # checked before the lever's runs start, which take hours on the study's bench
         base = recorded_baseline(read_parts(args.baseline_json), str(args.case), args.sets,
                                  range(args.first_seed, args.first_seed + args.seeds), baseline_parameters,
-                                 read_with["settled"])
-        read_with["fixed"] = base["index_settings"]
+                                 reading["settled"])
+        reading["fixed"] = base["index_settings"]
         base_dir = None
         lever = noise_study(args.case, args.seeds, args.first_seed, lever_sets, args.workdir / "settled", args.jobs)
     else:
@@ -159,7 +162,7 @@ def main() -> None:
           "set": args.sets, "lever": lever_sets,
           "baseline_workdir": str(base_dir) if base_dir else None,
           "baseline_json": [str(p) for p in args.baseline_json] or None,
-          "baseline_parameters": baseline_parameters, "index_settings": read_with,
+          "baseline_parameters": baseline_parameters, "index_settings": reading,
           "fill_steps": steps, "fill_steps_saved": saved,
           **compare(base, lever),
           # each seed's values, so that a later part on other seeds can be pooled with this

@@ -80,10 +80,10 @@ def check_parts(parts: dict[str, dict]) -> None:
         for key in SAME:
             if identity(part, key) != identity(first, key):
                 raise SystemExit(f"{name}: {key} = {part.get(key)!r}, but {first_name} has {first.get(key)!r}")
-        for s in ("fixed", "settled"):
-            theirs, ours = read_with(first, s, first_name), read_with(part, s, name)
+        for which in ("fixed", "settled"):
+            theirs, ours = read_with(first, which, first_name), read_with(part, which, name)
             if changed := differing(theirs, ours):
-                raise SystemExit(f"{name}: its {s} side was read with "
+                raise SystemExit(f"{name}: its {which} side was read with "
                                  + ", ".join(f"indices.{k} = {ours.get(k)!r}" for k in changed)
                                  + f", {first_name}'s with " + ", ".join(repr(theirs.get(k)) for k in changed)
                                  + ": their indices are not the same numbers")

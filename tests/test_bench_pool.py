@@ -187,10 +187,15 @@ def test_fillend_refuses_the_recorded_study_bench_baseline_for_a_lever_read_othe
 
 
 @pytest.mark.parametrize("argv, message", [(["--seeds", "1"], "--seeds must be >= 2"),
-                                           (["--seeds", "4", "--interleave", "1"], "--interleave must be >= 2")])
-def test_fillend_refuses_a_noise_study_of_one_seed_before_any_run(tmp_path, argv, message):
+                                           (["--seeds", "4", "--interleave", "1"], "--interleave must be >= 2"),
+                                           (["--seeds", "2", "--lever", "indices.detect_fraction=2"],
+                                            "indices.detect_fraction must be in (0, 1); got 2.0"),
+                                           (["--seeds", "2", "--set", "soil.density=abc"],
+                                            "soil.density = 'abc': must be a number")])
+def test_fillend_refuses_bad_arguments_before_any_run(tmp_path, argv, message):
     # `asdem noise` refuses --seeds 1; each interleaved step is a noise study of K seeds,
-    # so K = 1 used to start the bench and end it at its first step
+    # so K = 1 used to start the bench and end it at its first step. A bad override ended
+    # in a traceback.
     done = subprocess.run([sys.executable, str(REPO / "bench" / "fillend.py"), *argv,
                            "--workdir", str(tmp_path / "w")], capture_output=True, text=True)
     assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr

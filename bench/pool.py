@@ -154,6 +154,7 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
     ``index_settings``, the parts must agree with the first)."""
     first_name, first = next(iter(parts.items()))
     reading = index_settings if index_settings is not None else read_with(first, "fixed", first_name)
+    against = "this study" if index_settings is not None else first_name
     for name, part in parts.items():
         if part.get("benchmark") != "fillend":
             raise SystemExit(f"{name}: benchmark = {part.get('benchmark')!r}: not a bench/fillend.py result")
@@ -175,7 +176,7 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
             raise SystemExit(
                 f"{name}: its baseline was read with "
                 + ", ".join(f"indices.{k} = {theirs.get(k)!r}" for k in changed)
-                + ", this study with " + ", ".join(repr(reading.get(k)) for k in changed)
+                + f", {against} with " + ", ".join(repr(reading.get(k)) for k in changed)
                 + ": the indices would not compare. Read the lever alike ("
                 + " ".join(f"--lever indices.{k}={theirs.get(k)!r}" for k in changed)
                 + ") or run the baseline again")

@@ -156,7 +156,8 @@ def test_a_recorded_baseline_read_with_other_index_settings_is_refused_naming_th
     new = {**part(200_005, values[4:], values[4:], params), "index_settings": {"fixed": READ_NOW, "settled": READ_NOW}}
     assert pool.recorded_baseline({"b.json": new}, "cases/demo.toml", [], range(200_005, 200_009), params,
                                   READ_NOW)["index_settings"] == READ_NOW
-    with pytest.raises(SystemExit, match="b.json: its baseline was read with indices.cycle_hysteresis = 0.1"):
+    with pytest.raises(SystemExit, match="b.json: its baseline was read with indices.cycle_hysteresis = 0.1, "
+                                         "indices.detect_fraction = 0.1, a.json with 0.0, 0.05"):
         pool.recorded_baseline({**old, "b.json": new}, "cases/demo.toml", [], range(200_001, 200_009), params)
     with pytest.raises(SystemExit, match="b.json: its fixed side was read with indices.cycle_hysteresis = 0.1, "
                                          "indices.detect_fraction = 0.1, a.json's with 0.0, 0.05"):

@@ -61,6 +61,10 @@ from orchestrator import cli_noise; cli_noise.register(app)  # noqa: E702,I001,E
 _NUMPY_REPR = re.compile(r"\bnp\.(?:float|int|uint|bool_)\w*\(([^()]*)\)")
 
 
+INTERRUPTED = ("interrupted: the running LIGGGHTS were stopped; a campaign or noise study keeps what had "
+               "finished, and the same command resumes it")
+
+
 def _fail(message: str, code: int) -> None:
     plain = _NUMPY_REPR.sub(lambda m: m.group(1), message)
     typer.echo(f"error: {plain}", err=True)
@@ -88,7 +92,12 @@ def main(argv: list[str] | None = None) -> None:
         where = f"{exc.filename}: " if exc.filename else ""
         _fail(f"{where}{exc.strerror or exc}", 2)
     except KeyboardInterrupt:
-        _fail("interrupted", 130)
+        _fail(INTERRUPTED, 130)
+    except SystemExit as exc:
+        # Typer turns Ctrl-C into a silent exit 130 (after asdem's pool killed its runs)
+        if exc.code == 130:
+            _fail(INTERRUPTED, 130)
+        raise
     except Exception as exc:  # a bug: say so briefly, the traceback only on request
         if _debug:
             traceback.print_exc()

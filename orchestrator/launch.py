@@ -39,8 +39,13 @@ from orchestrator.signals import parse_record, receiver_signal
 
 #: process group of a running stage, so a later run can kill an orphan of a killed asdem
 PID_FILE = ".running.pid"
+#: the return code of a stage not started because asdem was interrupted (as by SIGINT)
+INTERRUPTED_RC = -int(signal.SIGINT)
 _running_groups: set[int] = set()
 _running_lock = threading.Lock()
+#: set on Ctrl-C (kill_running): no stage starts after it, so a case waiting for cores, on
+#: its next stage or on a retry cannot start LIGGGHTS while asdem is on its way out
+_stopping = threading.Event()
 _ASDEM_LINE = re.compile(r"^ASDEM (\w+) (.*)$")
 _ERROR_LINE = re.compile(r"^ERROR( on proc \d+)?:")
 
@@ -185,14 +190,26 @@ def _die_with_parent() -> None:
 
 
 def kill_running() -> None:
-    """Kill every LIGGGHTS process group this process started (on Ctrl-C)."""
+    """Kill every LIGGGHTS process group this process started, and start no more (on
+    Ctrl-C) until ``allow_starts``."""
     with _running_lock:
+        _stopping.set()
         groups = list(_running_groups)
     for pgid in groups:
         try:
             os.killpg(pgid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def allow_starts() -> None:
+    """Let stages start again (a pool starting work after an earlier one was stopped)."""
+    _stopping.clear()
+
+
+def stopping() -> bool:
+    """Whether kill_running was called since the last allow_starts."""
+    return _stopping.is_set()
 
 
 def kill_orphan(case_dir: Path, path: Path) -> None:
@@ -226,18 +243,22 @@ def _start(case_dir: Path, deck: str, ranks: int, mpi_launcher: str) -> _Started
     name = deck.removeprefix("in.")
     log, screen = f"log.{name}", f"screen.{name}"
     argv = build_argv(deck, log, ranks, mpi_launcher)
-    try:
-        with open(case_dir / screen, "wb") as out:
-            # own session, so a timeout can kill mpirun and all its ranks together
-            proc = subprocess.Popen(argv, cwd=case_dir, stdout=out, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, env=run_environment(), start_new_session=True,
-                                    preexec_fn=_die_with_parent)
-    except FileNotFoundError as exc:
-        return StageResult(deck, argv, None, 0.0, f"cannot start {argv[0]!r}: {exc.strerror}")
+    # started and registered under the lock kill_running takes: a stage either starts
+    # before it (and is killed) or sees it and does not start
+    with _running_lock:
+        if _stopping.is_set():
+            return StageResult(deck, argv, INTERRUPTED_RC, 0.0, "not started: asdem was interrupted")
+        try:
+            with open(case_dir / screen, "wb") as out:
+                # own session, so a timeout can kill mpirun and all its ranks together
+                proc = subprocess.Popen(argv, cwd=case_dir, stdout=out, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, env=run_environment(), start_new_session=True,
+                                        preexec_fn=_die_with_parent)
+        except FileNotFoundError as exc:
+            return StageResult(deck, argv, None, 0.0, f"cannot start {argv[0]!r}: {exc.strerror}")
+        _running_groups.add(proc.pid)
     pid_file = case_dir / f"{PID_FILE}.{name}"
     pid_file.write_text(str(proc.pid))
-    with _running_lock:
-        _running_groups.add(proc.pid)
     return _Started(deck, argv, proc, time.monotonic(), log, screen, pid_file)
 
 

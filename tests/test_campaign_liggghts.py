@@ -90,6 +90,57 @@ def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_table(tmp
         assert len(store.results()) == 4
 
 
+def _liggghts_under(root: Path) -> list[int]:
+    """PIDs of processes whose working directory is under ``root`` (LIGGGHTS runs in its case
+    directory)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and Path(os.readlink(proc / "cwd")).is_relative_to(root):
+                found.append(int(proc.name))
+        except OSError:  # gone, or not ours
+            pass
+    return found
+
+
+def test_ctrl_c_stops_at_once_leaves_no_liggghts_and_starts_no_retry(tmp_path):
+    """Ctrl-C, as a terminal sends it (SIGINT to the foreground process group), while two
+    long fills run, with a retry allowed and early stop's core sharing on (no ``jobs``):
+    asdem exits with 130 within seconds and says so, no LIGGGHTS is left running, and
+    nothing is stored as failed. Before the fix the killed fills counted as failures
+    worth a retry, and the retries started new fills that asdem then waited for."""
+    base = tmp_path / "long.toml"
+    # a fill of ~1.1M steps: tens of seconds, so a retried fill outlasts the wait below
+    base.write_text(MICRO.read_text().replace("fill_duration = 0.05", "fill_duration = 1.0")
+                    .replace("[protocol]", "[protocol]\nearly_stop = true"))
+    path = campaign(tmp_path / "c", FACTORS, "[executor]\nretries = 1\ntimeout = 600", base=base)
+    proc = subprocess.Popen([*ASDEM, "calibrate", str(path), "--until", "screening", "--no-report"],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True,
+                            # a shell that starts a job in the background ignores SIGINT for it,
+                            # and Python keeps an inherited SIG_IGN: a terminal's job has SIG_DFL
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 120
+        while len(list((tmp_path / "c").rglob(".running.pid*"))) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, "the two fills did not start"
+            time.sleep(0.2)
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr
+    assert "Traceback" not in stderr
+    time.sleep(0.5)  # a SIGKILLed group is reaped by init, not at once
+    assert _liggghts_under(tmp_path) == []
+    with Store(path.with_suffix(".sqlite")) as store:
+        assert [r for r in store.results().values() if r.status != "ok"] == []
+
+
 def test_failures_are_recorded_with_their_reasons_while_the_others_finish(tmp_path):
     # a user template that makes LIGGGHTS fail for the dense soil (a parameter-dependent error)
     templates = tmp_path / "templates"

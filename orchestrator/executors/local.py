@@ -42,7 +42,7 @@ class LocalExecutor(Executor):
         for attempt in range(self.retries + 1):
             record = launch.run_case(case_dir, timeout=self.timeout, ranks=self.ranks_per_case, slots=slots)
             record, indices = evaluate(case_dir, record)
-            if record.status not in RETRYABLE:
+            if record.status not in RETRYABLE or launch.stopping():
                 break
         return record, indices
 
@@ -61,6 +61,7 @@ class LocalExecutor(Executor):
         else:
             jobs, slots = self.jobs or default_jobs(self.ranks_per_case, self.processes_per_case), None
         pending = list(case_dirs)
+        launch.allow_starts()
         with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="asdem-case") as pool:
             running: dict[Future, Path] = {}
             try:

@@ -9,6 +9,11 @@ each estimator configuration (detection fraction of the first wave x gate defini
 cycle hysteresis x picker) it prints, per index, the mean, SD and CV over the seeds
 (JSON). Re-reading records keeps the realisation, so the configurations are compared on
 the same seeds.
+
+Its ``first_wave_margins`` say, per detection fraction, how close each record's reading
+was to taking another lobe as its first wave (``first_wave_margin``, flagged under
+``indices.min_first_wave_margin``), and on which records the first wave is another lobe
+than at the default fraction: whether the flag marks the records whose reading moves.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from _common import emit  # noqa: E402
 
 from orchestrator.errors import AsdemError  # noqa: E402
 from orchestrator.evaluate import SEVERE_FLAGS, read_case_signal  # noqa: E402
-from orchestrator.indices import GATES, PICKERS, IndexSettings, compute_indices  # noqa: E402
+from orchestrator.indices import GATES, PICKERS, IndexSettings, compute_indices, first_wave  # noqa: E402
 from orchestrator.noise import summarize  # noqa: E402
 
 
@@ -93,7 +98,41 @@ def main() -> None:
             k: {key: summarize(v)[key] for key in ("n", "mean", "sd", "cv_pct")} for k, v in per.items()}
     emit({"benchmark": "estimators", "label": args.label, "seeds": [str(r[0]) for r in records],
           "skipped": skipped,
-          "configurations": configs})
+          "configurations": configs,
+          "first_wave_margins": first_wave_margins(records)})
+
+
+def first_wave_margins(records: list) -> dict:
+    """Per detection fraction: each record's first-wave margin, its first peak and largest
+    earlier lobe as fractions of A_max, whether it is flagged, and whether its first wave is
+    another lobe than at the default fraction (its first peak at another time: the same
+    lobe gives the same samples, hence the same time)."""
+    default = IndexSettings.detect_fraction
+    out = {}
+    per_record, first_waves = {}, {}
+    for d, sig, path, freq, settings in records:
+        opts = {f: IndexSettings.from_mapping({**settings, "detect_fraction": f}) for f in DETECT_FRACTIONS}
+        per_record[str(d)] = {f: compute_indices(sig, path, freq, o) for f, o in opts.items()}
+        first_waves[str(d)] = {f: first_wave(sig.time, sig.force, sig.noise, o) for f, o in opts.items()}
+    for f in DETECT_FRACTIONS:
+        rows = {}
+        for name, by_fraction in per_record.items():
+            ind, ref = by_fraction[f], by_fraction[default]
+            fw = first_waves[name][f]
+            rows[name] = {
+                "margin": ind.first_wave_margin,
+                "first_peak_of_a_max": fw.amplitude / fw.record_max if fw else None,
+                "largest_earlier_lobe_of_a_max": fw.precursor / fw.record_max if fw else None,
+                "flagged": "first_wave_marginal" in ind.flags,
+                "another_lobe_than_default": ind.first_peak_time != ref.first_peak_time,
+                "first_peak_time": ind.first_peak_time,
+                "first_wave_frequency": ind.dominant_frequency,
+            }
+        moved = [r for r in rows.values() if r["another_lobe_than_default"]]
+        out[f"{f:g}"] = {"records": len(rows), "flagged": sum(r["flagged"] for r in rows.values()),
+                         "another_lobe": len(moved), "another_lobe_flagged": sum(r["flagged"] for r in moved),
+                         "per_record": rows}
+    return out
 
 
 if __name__ == "__main__":

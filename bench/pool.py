@@ -51,7 +51,9 @@ def read_with(part: dict, side: str, name: str) -> dict:
     """The index settings (every one) that a part's ``side``, "fixed" or "settled", was
     read with."""
     if "index_settings" in part:
-        return part["index_settings"][side]
+        # a setting added since the part was written takes its default, which keeps the
+        # reading of before (min_first_wave_margin, added 2026-12-17, only sets a flag)
+        return asdict(IndexSettings.from_mapping(part["index_settings"][side]))
     if any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
         raise SystemExit(f"{name}: it overrides index settings but does not record what its records "
                          "were read with (written before 2026-12-17): it cannot be compared")

@@ -48,6 +48,7 @@ def print_summary(ind: Indices, console: Console | None = None, title: str = "")
                 f" samples, Tukey {g.tukey_alpha:g}, nfft {g.nfft})")
     snr = "inf (noise-free pre-trigger)" if ind.snr == math.inf else _f(ind.snr, ".3g")
     c.print(f"SNR {snr}; picker spread {_f(ind.picker_spread, '.1%')};"
+            f" first-wave margin x{_f(ind.first_wave_margin, '.2f')};"
             f" mean plate force {_f(ind.plate_force, '.4g')} N")
     c.print(summary_table(ind, title))
     if ind.flags:

@@ -71,6 +71,9 @@ gate_periods           8.0             length of the ``drive_periods`` gate (per
 cycle_hysteresis       0.1             a swing counts in a gate's cycle once it
                                        passes this fraction of A_max (0: the
                                        threshold level)
+min_first_wave_margin  1.5             the first peak and every lobe before it must
+                                       sit this factor from the detection level;
+                                       closer: flag ``first_wave_marginal`` (1: off)
 =====================  ==============  ================================================
 
 Default picker: ``threshold``. It is the literal reading of "first arrival" (the first
@@ -83,7 +86,12 @@ and ``first_extremum`` are later-phase picks reported for the spread.
 Flags (``Indices.flags``; the index is still reported, each flag explained in
 ``Indices.flag_details``): ``no_arrival``, ``implausible_velocity``, ``gate_short``,
 ``pickers_disagree``, ``low_snr``, ``frequency_at_search_edge``, ``no_reference``,
-``no_pretrigger``.
+``no_pretrigger``, ``first_wave_marginal``.
+
+**First-wave margin**: ``min(A1 / level, level / P)``, with ``level`` the detection level
+and ``P`` the largest ``|force|`` of the lobes before the first wave (after t = 0). Near 1,
+which lobe is the first wave depends on a few per cent of amplitude: on another packing
+the first wave is another lobe and the gate's frequency another feature's.
 """
 
 from __future__ import annotations
@@ -117,6 +125,7 @@ FLAG_CODES: tuple[str, ...] = (
     "frequency_at_search_edge",
     "no_reference",
     "no_pretrigger",
+    "first_wave_marginal",
 )
 
 
@@ -143,6 +152,7 @@ class IndexSettings:
     gate_periods: float = 8.0
     threshold_basis: str = "record_max"
     cycle_hysteresis: float = 0.1
+    min_first_wave_margin: float = 1.5
 
     def __post_init__(self) -> None:
         if self.picker not in PICKERS:
@@ -164,6 +174,9 @@ class IndexSettings:
                 raise ConfigError(f"indices.{name} must be in (0, 1); got {v!r}")
         if not 0 <= self.cycle_hysteresis < 1:
             raise ConfigError(f"indices.cycle_hysteresis must be in [0, 1); got {self.cycle_hysteresis!r}")
+        if not self.min_first_wave_margin >= 1:
+            raise ConfigError("indices.min_first_wave_margin must be >= 1 (1: never flag); got"
+                              f" {self.min_first_wave_margin!r}")
         if not 0 <= self.tukey_alpha <= 1:
             raise ConfigError(f"indices.tukey_alpha must be in [0, 1]; got {self.tukey_alpha!r}")
         if not 0 <= self.spectrum_min_ratio < self.spectrum_max_ratio:
@@ -220,6 +233,15 @@ class FirstWave:
     amplitude: float  # N, A1 > 0 (|force| at the peak)
     polarity: int  # +1 or -1
     record_max: float  # N, A_max
+    level: float  # N, the detection level it reached
+    precursor: float  # N, the largest |force| of the lobes before it after t = 0 (0: none)
+
+    @property
+    def margin(self) -> float:
+        """How far the reading is from picking another lobe: ``min(A1 / level, level /
+        precursor)``, >= 1."""
+        return min(self.amplitude / self.level,
+                   self.level / self.precursor if self.precursor > 0 else math.inf)
 
 
 @dataclass(frozen=True)
@@ -273,6 +295,7 @@ class Indices:
     picker_spread_all: float  # the same including first_extremum (a later phase)
     first_peak_time: float  # s
     first_peak_amplitude: float  # N, signed (polarity x A1)
+    first_wave_margin: float  # min(A1 / level, level / largest earlier lobe); NaN without arrival
     gate: Gate | None
     spectrum_frequency: np.ndarray  # Hz, first-wave spectrum within [0, search max]
     spectrum_amplitude: np.ndarray  # N s (|DFT| x dt)
@@ -309,6 +332,7 @@ class Indices:
             "picker_spread_all": _num(self.picker_spread_all),
             "first_peak_time": _num(self.first_peak_time),
             "first_peak_amplitude": _num(self.first_peak_amplitude),
+            "first_wave_margin": _num(self.first_wave_margin),
             "gate": self.gate.to_json() if self.gate else None,
             "gates": {k: {"start": _num(a), "end": _num(b), "dominant_frequency": _num(f)}
                       for k, (a, b, f) in self.gates.items()},
@@ -349,6 +373,11 @@ def first_wave(t: np.ndarray, s: np.ndarray, noise: float, settings: IndexSettin
     det = post[np.flatnonzero(a[post] >= level)[0]]
     p = 1 if s[det] > 0 else -1
     ps = p * s
+    # the first wave's lobe starts after the last sample of the other sign before det; the
+    # lobes before that are the precursors, each below the level
+    other = np.flatnonzero(ps[post[0]:det] <= 0)
+    start = post[0] + other[-1] + 1 if other.size else post[0]
+    precursor = float(a[post[0]:start].max()) if start > post[0] else 0.0
     after = np.flatnonzero(ps[det:] <= 0)
     end = det + after[0] if after.size else s.size
     k = det + int(np.argmax(ps[det:end]))
@@ -360,7 +389,8 @@ def first_wave(t: np.ndarray, s: np.ndarray, noise: float, settings: IndexSettin
             d = 0.5 * (y0 - y2) / den
             tk = float(t[k] + d * (t[k + 1] - t[k]))
             ak = float(y1 - 0.25 * (y0 - y2) * d)
-    return FirstWave(peak_index=int(k), peak_time=tk, amplitude=ak, polarity=p, record_max=a_max)
+    return FirstWave(peak_index=int(k), peak_time=tk, amplitude=ak, polarity=p, record_max=a_max,
+                     level=level, precursor=precursor)
 
 
 def threshold_level(noise: float, fw: FirstWave, settings: IndexSettings) -> float:
@@ -647,7 +677,7 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
             picker=settings.picker, pickers=nan_pick, flags=tuple(flags), flag_details=flags,
             whole_record_frequency=f_whole, snr=0.0 if noise > 0 else math.nan, noise=noise,
             picker_spread=math.nan, picker_spread_all=math.nan, first_peak_time=math.nan, first_peak_amplitude=math.nan,
-            gate=None, spectrum_frequency=_ro(freq[keep]),
+            first_wave_margin=math.nan, gate=None, spectrum_frequency=_ro(freq[keep]),
             spectrum_amplitude=_ro(np.zeros(int(keep.sum()))),
             whole_spectrum_amplitude=_ro(whole_amp[keep]), path_length=float(path_length),
             drive_frequency=float(frequency), plate_force=plate, settings=settings)
@@ -681,6 +711,8 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
             f"onset picker spread {spread:.1%} > {settings.max_picker_spread:.0%} of the median arrival"
             f" ({lo} earliest, {hi} latest): more than a precursor and the main lobe explain;"
             " look at the record")
+    if fw.margin < settings.min_first_wave_margin:
+        flags["first_wave_marginal"] = _marginal_detail(fw, settings.min_first_wave_margin)
     snr = fw.amplitude / noise if noise > 0 else math.inf
     if snr < settings.min_snr:
         flags["low_snr"] = f"signal-to-noise ratio {snr:.3g} < {settings.min_snr:g}"
@@ -721,9 +753,22 @@ def compute_indices(signal: ReceiverSignal, path_length: float, frequency: float
         whole_record_frequency=f_whole, snr=snr, noise=noise, picker_spread=spread,
         picker_spread_all=spread_all,
         first_peak_time=fw.peak_time, first_peak_amplitude=fw.polarity * fw.amplitude,
-        gate=gate, spectrum_frequency=_ro(freq[keep]), spectrum_amplitude=_ro(gate_amp[keep]),
+        first_wave_margin=fw.margin, gate=gate, spectrum_frequency=_ro(freq[keep]),
+        spectrum_amplitude=_ro(gate_amp[keep]),
         whole_spectrum_amplitude=_ro(whole_amp[keep]), path_length=float(path_length),
         drive_frequency=float(frequency), plate_force=plate, settings=settings, gates=gates)
+
+
+def _marginal_detail(fw: FirstWave, bound: float) -> str:
+    def pct(x: float) -> str:
+        return f"{x / fw.record_max:.1%} of A_max"
+
+    by_precursor = fw.precursor > 0 and fw.level / fw.precursor < fw.amplitude / fw.level
+    near = (f"a lobe before the first wave reaches {pct(fw.precursor)}" if by_precursor
+            else f"the first wave's peak is {pct(fw.amplitude)}")
+    return (f"{near}, within x{fw.margin:.2f} (< x{bound:g}) of the detection level ({pct(fw.level)}):"
+            " on another packing the first wave may be another lobe, and dominant_frequency"
+            " another feature's; look at the record (docs/indices.md)")
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

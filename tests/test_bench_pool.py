@@ -201,3 +201,20 @@ def test_fillend_refuses_bad_arguments_before_any_run(tmp_path, argv, message):
                            "--workdir", str(tmp_path / "w")], capture_output=True, text=True)
     assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "w").exists()
+
+
+def test_a_part_recorded_before_an_index_setting_was_added_reads_it_at_its_default():
+    # fillend results written before min_first_wave_margin existed do not record it; the
+    # flag bound changes no index, so they pool with parts that record its default
+    values = seed_values()
+    before = {k: v for k, v in READ_NOW.items() if k != "min_first_wave_margin"}
+    assert before != READ_NOW
+    older = {**part(200_001, values[:4], values[:4]), "index_settings": {"fixed": before, "settled": before}}
+    newer = {**part(200_005, values[4:], values[4:]), "index_settings": {"fixed": READ_NOW, "settled": READ_NOW}}
+    assert pool.read_with(older, "fixed", "a.json") == READ_NOW
+    pool.check_parts({"a.json": older, "b.json": newer})
+    # recorded with another bound, it is compared like any setting
+    other = {**READ_NOW, "min_first_wave_margin": 2.0}
+    odd = {**newer, "index_settings": {"fixed": other, "settled": other}}
+    with pytest.raises(SystemExit, match="b.json: its fixed side was read with indices.min_first_wave_margin = 2.0"):
+        pool.check_parts({"a.json": older, "b.json": odd})

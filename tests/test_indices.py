@@ -338,7 +338,11 @@ def test_real_smoke_record_reproduces_recorded_indices(tmp_path):
     assert default.velocity == pytest.approx(0.05 / t_cross, rel=1e-8)
     assert default.dominant_frequency == default.gates["two_cycles"][2]
     ind = default
-    assert ind.flags == ()
+    # its first lobe, 11.5 % of A_max with no lobe before it (docs/indices.md), is x1.15 of
+    # the 10 % detection level: a slightly weaker one and the first wave is the next lobe
+    assert ind.flags == ("first_wave_marginal",)
+    assert ind.first_wave_margin == pytest.approx(abs(ind.first_peak_amplitude) / (0.1 * a[post].max()), rel=1e-12)
+    assert ind.first_wave_margin < 1.2
     assert ind.gate.complete and ind.gate.start < ind.first_peak_time < ind.gate.end
     # physical sanity: the packing filters the 40 kHz drive down
     assert ind.dominant_frequency < DRIVE and ind.whole_record_frequency < DRIVE
@@ -472,3 +476,71 @@ def test_study_bench_first_wave_read_alike_on_two_packings_once_precursor_and_no
     assert abs(a.dominant_frequency / b.dominant_frequency - 1) < 0.15
     # velocity: the threshold pick does not depend on which lobe is the first wave
     assert a.velocity == before[200005].velocity and b.velocity == before[200006].velocity
+
+
+def three_cycles_after(precursor: float, first_lobe: float = 1.0, n: int = 4000, npre: int = 200):
+    """Three sine cycles of amplitude 0.04 at t0 = 100 us (their first lobe scaled by
+    ``first_lobe``), after a half-sine precursor of ``precursor`` x 0.04 centred 30 us
+    before: a record whose first wave is the precursor or the main arrival by amplitude."""
+    amp, t0 = 0.04, 1e-4
+    t = (np.arange(n) - npre) * DT
+    x = (t - t0) / T
+    force = np.where((x >= 0) & (x <= 3), amp * np.sin(2 * np.pi * x), 0.0)
+    force[(x >= 0) & (x <= 0.5)] *= first_lobe
+    width = 10e-6
+    on = np.abs(t - (t0 - 30e-6)) < width / 2
+    force[on] = -precursor * amp * np.cos(np.pi * (t[on] - (t0 - 30e-6)) / width)
+    return make_signal(force, npre=npre)
+
+
+def test_a_precursor_near_the_detection_level_flags_the_first_wave_as_marginal():
+    # at 8 % of A_max, within x1.5 of the 10 % level: another packing's precursor may
+    # pass it and become the first wave
+    near = compute_indices(three_cycles_after(0.08), L, DRIVE)
+    assert near.first_wave_margin == pytest.approx(0.10 / 0.08, rel=0.01)
+    assert "first_wave_marginal" in near.flags
+    assert "a lobe before the first wave reaches 8.0% of A_max" in near.flag_details["first_wave_marginal"]
+    assert "detection level (10.0% of A_max)" in near.flag_details["first_wave_marginal"]
+    # at 3 %, x3.3 below it: not marginal; the first wave is the main arrival either way
+    far = compute_indices(three_cycles_after(0.03), L, DRIVE)
+    assert far.first_wave_margin == pytest.approx(0.10 / 0.03, rel=0.01)
+    assert "first_wave_marginal" not in far.flags
+    assert far.first_peak_time == pytest.approx(near.first_peak_time, abs=DT)
+    # at 12 % the precursor is the first wave, at x1.2 of the level: marginal on its own peak
+    over = compute_indices(three_cycles_after(0.12), L, DRIVE)
+    assert over.first_peak_time < near.first_peak_time - 20e-6
+    assert over.first_wave_margin == pytest.approx(1.2, rel=0.01)
+    assert "the first wave's peak is 12.0% of A_max" in over.flag_details["first_wave_marginal"]
+
+
+def test_a_first_lobe_just_over_the_level_is_marginal_and_the_bound_changes_only_the_flag():
+    # no precursor; the main arrival's first lobe at 13 % of A_max (x1.3 of the level):
+    # a little weaker and the first wave is the next lobe
+    sig = three_cycles_after(0.0, first_lobe=0.13)
+    ind = compute_indices(sig, L, DRIVE)
+    assert ind.first_wave_margin == pytest.approx(1.3, rel=0.01)
+    assert "the first wave's peak is 13.0% of A_max" in ind.flag_details["first_wave_marginal"]
+    off = compute_indices(sig, L, DRIVE, {"min_first_wave_margin": 1})
+    assert "first_wave_marginal" not in off.flags
+    assert (off.velocity, off.dominant_frequency, off.first_wave_margin) == (
+        ind.velocity, ind.dominant_frequency, ind.first_wave_margin)
+    assert "first_wave_marginal" in compute_indices(sig, L, DRIVE, {"min_first_wave_margin": 1.31}).flags
+    assert "first_wave_marginal" not in compute_indices(sig, L, DRIVE, {"min_first_wave_margin": 1.29}).flags
+    assert compute_indices(sig, L, DRIVE).to_json()["first_wave_margin"] == pytest.approx(1.3, rel=0.01)
+    for bad in (0.99, 0, -1):
+        with pytest.raises(ConfigError, match="indices.min_first_wave_margin"):
+            IndexSettings.from_mapping({"min_first_wave_margin": bad})
+
+
+def test_study_bench_the_record_whose_first_wave_moved_a_lobe_was_flagged_as_marginal():
+    # the study's bench under the 5 % detection of before 2026-12-17: seed 200006's first
+    # wave was its precursor (5.3 % of A_max, x1.06 of the level), a lobe before 200005's
+    old = {s: study_bench_indices(s, detect_fraction=0.05, cycle_hysteresis=0.0) for s in (200005, 200006)}
+    assert "first_wave_marginal" in old[200006].flags and old[200006].first_wave_margin < 1.1
+    assert "the first wave's peak is 5.3% of A_max" in old[200006].flag_details["first_wave_marginal"]
+    # 200005's precursor (2.8 %) sits x1.8 below the level, its first wave is the main lobe
+    assert "first_wave_marginal" not in old[200005].flags and old[200005].first_wave_margin > 1.5
+    # at today's 10 % both first waves are main lobes, far from the level: no flag
+    for s in (200005, 200006):
+        ind = study_bench_indices(s)
+        assert "first_wave_marginal" not in ind.flags and ind.first_wave_margin > 1.5

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from _common import emit  # noqa: E402
 from ensemble import RUN_BY_RUN_PCT, ensemble_test, pool_summaries  # noqa: E402
 
+from orchestrator.errors import ConfigError  # noqa: E402
 from orchestrator.indices import IndexSettings  # noqa: E402
 
 # what must be the same in every part for the parts to be one study (and the index
@@ -53,7 +54,10 @@ def read_with(part: dict, side: str, name: str) -> dict:
     if "index_settings" in part:
         # a setting added since the part was written takes its default, which keeps the
         # reading of before (min_first_wave_margin, added 2026-12-17, only sets a flag)
-        return asdict(IndexSettings.from_mapping(part["index_settings"][side]))
+        try:
+            return asdict(IndexSettings.from_mapping(part["index_settings"][side]))
+        except ConfigError as exc:
+            raise SystemExit(f"{name}: its {side} side's index settings: {exc}") from None
     if any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
         raise SystemExit(f"{name}: it overrides index settings but does not record what its records "
                          "were read with (written before 2026-12-17): it cannot be compared")

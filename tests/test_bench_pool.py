@@ -218,3 +218,7 @@ def test_a_part_recorded_before_an_index_setting_was_added_reads_it_at_its_defau
     odd = {**newer, "index_settings": {"fixed": other, "settled": other}}
     with pytest.raises(SystemExit, match="b.json: its fixed side was read with indices.min_first_wave_margin = 2.0"):
         pool.check_parts({"a.json": older, "b.json": odd})
+    # a recorded setting asdem no longer knows is named, not a traceback
+    gone = {**newer, "index_settings": {"fixed": {**READ_NOW, "old_knob": 1.0}, "settled": READ_NOW}}
+    with pytest.raises(SystemExit, match="b.json: its fixed side's index settings: unknown indices setting.*old_knob"):
+        pool.check_parts({"a.json": older, "b.json": gone})

@@ -54,16 +54,18 @@ def read_with(part: dict, side: str, name: str) -> dict:
     if "index_settings" in part:
         # a setting added since the part was written takes its default, which keeps the
         # reading of before (min_first_wave_margin, added 2026-12-17, only sets a flag)
-        try:
-            return asdict(IndexSettings.from_mapping(part["index_settings"][side]))
-        except ConfigError as exc:
-            raise SystemExit(f"{name}: its {side} side's index settings: {exc}") from None
-    if any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
+        recorded = part["index_settings"][side]
+    elif any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
         raise SystemExit(f"{name}: it overrides index settings but does not record what its records "
                          "were read with (written before 2026-12-17): it cannot be compared")
-    given = {k: v for k, v in ((part.get("baseline_parameters") or {}).get("indices") or {}).items()
-             if v is not None}
-    return asdict(IndexSettings.from_mapping({**LEGACY_INDEX_DEFAULTS, **given}))
+    else:
+        given = {k: v for k, v in ((part.get("baseline_parameters") or {}).get("indices") or {}).items()
+                 if v is not None}
+        recorded = {**LEGACY_INDEX_DEFAULTS, **given}
+    try:
+        return asdict(IndexSettings.from_mapping(recorded))
+    except ConfigError as exc:
+        raise SystemExit(f"{name}: its {side} side's index settings: {exc}") from None
 
 
 def identity(part: dict, key: str):

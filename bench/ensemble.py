@@ -1,9 +1,13 @@
 """The ensemble test of a lever that changes the packing: two `asdem noise` studies of the
 same case and seeds, the baseline and the lever, compared index by index.
 
-    python bench/ensemble.py BASELINE.json LEVER.json [--index velocity_threshold ...]
+    python bench/ensemble.py BASELINE LEVER [--index velocity_threshold ...]
 
-BASELINE.json and LEVER.json are `asdem noise --json` outputs. A lever that changes the
+BASELINE and LEVER are each an `asdem noise --json` output, or a work directory whose
+``cases/ID/`` hold finished cases of one case over packing seeds (an `asdem noise` study's,
+the kept runs of bench/fillend.py's ``settled/`` or ``fixed/``, bench/rewave.py's): those are
+read again from their records with today's index settings, no LIGGGHTS run, so that kept
+records judge a new lever without being rerun. A lever that changes the
 realisation of the soil (fill or compression protocol, shared packings, insertion) cannot
 be judged run by run; it passes when, for every index, over the seeds (>= 8 each):
 
@@ -33,6 +37,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import REPO, emit  # noqa: E402
+
+from orchestrator import config as cfg  # noqa: E402
+from orchestrator.casedir import read_case_json, read_run_record  # noqa: E402
+from orchestrator.errors import ConfigError  # noqa: E402
+from orchestrator.evaluate import evaluate  # noqa: E402
+from orchestrator.models import RunRecord  # noqa: E402
+from orchestrator.noise import index_values, noise_summary  # noqa: E402
 
 DEFAULT_INDICES = ("velocity_threshold", "dominant_frequency", "plate_stress")
 MIN_SEEDS = 8
@@ -123,13 +134,76 @@ def noise_study(case: Path, seeds: int, first_seed: int, sets: list[str], workdi
     return json.loads(out.read_text())
 
 
+def read_again(case_dir: Path, record: RunRecord) -> tuple[str, dict[str, float]]:
+    """A finished case's status and index values, read again from its records with today's
+    index settings (no LIGGGHTS run)."""
+    record, indices = evaluate(case_dir, record)
+    return record.status, index_values(indices, record.packing)
+
+
+def study_of_case_dirs(workdir: Path) -> dict:
+    """The finished cases under ``workdir/cases/`` as an `asdem noise --json` result, each read
+    again with today's index settings. They must be one case over packing seeds: case files
+    that differ in anything but ``particles.seed``, or two cases of one seed, are refused."""
+    cases = workdir / "cases"
+    if not cases.is_dir():
+        raise SystemExit(f"{workdir}: no cases/ here: not a work directory of finished cases (cases/ID/)")
+    runs, costs, case_of, name = [], [], None, None
+    for d in sorted(cases.iterdir()):
+        record = read_run_record(d)
+        if record is None or not record.ok:
+            continue
+        meta = read_case_json(d)
+        try:
+            # through today's case model: a case.json written before a field was added reads it
+            # at its default, so kept runs of one case from several sittings stay one case
+            parameters = cfg.case_from_dict(cfg.trim_dump(meta["parameters"]),
+                                            str(d / "case.json")).model_dump(mode="json")
+        except ConfigError as exc:
+            raise SystemExit(f"{d}: {exc}") from None
+        seed = int(parameters["particles"]["seed"])
+        this_case = {**parameters, "particles": {**parameters["particles"], "seed": None}}
+        if case_of is None:
+            case_of, name = (d, this_case), meta.get("name")
+        elif this_case != case_of[1]:
+            raise SystemExit(f"{workdir}: {case_of[0].name} and {d.name} are different cases, not one case "
+                             "over packing seeds")
+        status, values = read_again(d, record)
+        runs.append({"seed": seed, "case_id": d.name, "status": status, "wall_time": record.wall_time,
+                     "values": values})
+        if status == "ok":
+            costs.append(record.wall_time * int(meta.get("execution", {}).get("np", 1)))
+    if not runs:
+        raise SystemExit(f"{workdir}: no finished case under cases/")
+    seeds = [r["seed"] for r in runs]
+    twice = sorted({s for s in seeds if seeds.count(s) > 1})
+    if twice:
+        raise SystemExit(f"{workdir}: more than one finished case of seed {', '.join(map(str, twice))}")
+    usable = [r["values"] for r in runs if r["status"] == "ok"]
+    return {"case": name, "seeds": sorted(seeds), "workdir": str(workdir), "runs": runs,
+            "usable": len(usable), "core_seconds_per_run": sum(costs) / len(costs) if costs else None,
+            "summary": noise_summary(usable)}
+
+
+def load_study(path: Path) -> dict:
+    """An `asdem noise --json` file, or a work directory of finished cases (read again)."""
+    if path.is_dir():
+        return study_of_case_dirs(path)
+    if not path.exists():
+        raise SystemExit(f"{path}: no such file or work directory")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"{path}: not an `asdem noise --json` result ({exc})") from None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("baseline", type=Path)
-    ap.add_argument("lever", type=Path)
+    ap.add_argument("baseline", type=Path, help="an `asdem noise --json` file, or a work directory with cases/ID/")
+    ap.add_argument("lever", type=Path, help="the same, for the lever")
     ap.add_argument("--index", action="append", default=None)
     args = ap.parse_args()
-    base, lever = (json.loads(p.read_text()) for p in (args.baseline, args.lever))
+    base, lever = load_study(args.baseline), load_study(args.lever)
     if base["seeds"] != lever["seeds"]:
         print(f"warning: different seeds ({base['seeds']} vs {lever['seeds']})", file=sys.stderr)
     emit({"baseline": str(args.baseline), "lever": str(args.lever), **compare(base, lever, args.index)})

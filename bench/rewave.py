@@ -35,24 +35,18 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import REPO, emit  # noqa: E402
-from ensemble import compare  # noqa: E402
+from ensemble import compare, read_again  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator import launch  # noqa: E402
 from orchestrator.casedir import read_case_json, read_run_record, write_case_dir, write_run_record  # noqa: E402
-from orchestrator.evaluate import evaluate  # noqa: E402
 from orchestrator.models import RunRecord  # noqa: E402
-from orchestrator.noise import index_values, summarize  # noqa: E402
+from orchestrator.noise import summarize  # noqa: E402
 from orchestrator.render import render_case  # noqa: E402
 
 INDICES = ("velocity_threshold", "dominant_frequency", "whole_record_frequency", "plate_stress")
 #: what a new case takes from its source: the compressed packing and its reports
 FROM_SOURCE = ("packing.restart", "log.packing", "packing_report.json")
-
-
-def values_of(case_dir: Path, record: RunRecord) -> tuple[str, dict[str, float]]:
-    record, indices = evaluate(case_dir, record)
-    return record.status, index_values(indices, record.packing)
 
 
 #: the fields --damping may change on a kept packing: forces proportional to the contacts'
@@ -94,7 +88,7 @@ def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> d
                            wall_time=time.monotonic() - start, returncode=stages[-1].returncode,
                            stages=stages, packing=source_record.packing if source_record else {})
         write_run_record(directory, record)
-    status, values = values_of(directory, record)
+    status, values = read_again(directory, record)
     return {"seed": int(meta["parameters"]["particles"]["seed"]), "case_id": deck.case_id, "status": status,
             "wall_time": record.wall_time, "values": values}
 
@@ -143,7 +137,7 @@ def main() -> None:
     jobs = args.jobs or max(1, (os.cpu_count() or 1) // ranks)
     base_runs = []
     for d, record in sources:
-        status, values = values_of(d, record)
+        status, values = read_again(d, record)
         base_runs.append({"seed": int(read_case_json(d)["parameters"]["particles"]["seed"]), "case_id": d.name,
                           "status": status, "wall_time": record.wall_time, "values": values})
     with futures.ThreadPoolExecutor(max_workers=jobs) as pool:

@@ -1,0 +1,83 @@
+"""bench/ensemble.py on kept case directories: a work directory of finished cases is read
+again from its records (today's index settings) into the shape of an `asdem noise --json`
+result, so a lever can be judged against runs kept by another bench without rerunning them.
+Checked on the two real, trimmed study-bench records of tests/data/study_bench_settled."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from orchestrator.casedir import read_run_record
+from orchestrator.evaluate import evaluate
+from orchestrator.noise import index_values
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "bench"))
+
+import ensemble  # noqa: E402
+
+RECORDS = Path(__file__).parent / "data" / "study_bench_settled"
+SEEDS = {"seed200005": 200005, "seed200006": 200006}
+
+
+def workdir_of(tmp_path: Path, names=("seed200005", "seed200006")) -> Path:
+    for name in names:
+        shutil.copytree(RECORDS / name, tmp_path / "cases" / name)
+    return tmp_path
+
+
+def test_kept_cases_read_again_are_a_noise_study_of_their_seeds(tmp_path):
+    study = ensemble.study_of_case_dirs(workdir_of(tmp_path))
+    assert study["seeds"] == [200005, 200006] and study["usable"] == 2 and study["case"] == "study-bench"
+    for run in study["runs"]:
+        case_dir = tmp_path / "cases" / run["case_id"]
+        assert run["seed"] == SEEDS[run["case_id"]] and run["status"] == "ok"
+        record, indices = evaluate(case_dir, read_run_record(case_dir))
+        assert run["values"] == index_values(indices, record.packing)
+        # the plate stress is the packing report's, as recorded by the run
+        recorded = json.loads((case_dir / "run.json").read_text())["packing"]["plate_stress"]
+        assert run["values"]["plate_stress"] == pytest.approx(recorded, rel=1e-12)
+    velocities = [r["values"]["velocity_threshold"] for r in study["runs"]]
+    assert study["summary"]["velocity_threshold"]["mean"] == pytest.approx(sum(velocities) / 2)
+    wall = [json.loads((tmp_path / "cases" / n / "run.json").read_text())["wall_time"] for n in SEEDS]
+    assert study["core_seconds_per_run"] == pytest.approx(2 * sum(wall) / 2)  # 2 ranks a case
+
+
+def test_a_study_against_its_own_records_passes_run_by_run_with_no_difference(tmp_path):
+    study = ensemble.load_study(workdir_of(tmp_path))
+    result = ensemble.compare(study, study, ["velocity_threshold", "dominant_frequency", "plate_stress"])
+    assert all(t["seeds"] == 2 and t["largest_pct"] == 0.0 for t in result["run_by_run"].values())
+    assert "run by run" in result["passed"]
+
+
+def test_kept_cases_of_two_different_cases_or_of_one_seed_twice_are_refused(tmp_path):
+    other = workdir_of(tmp_path / "a")
+    meta = json.loads((other / "cases" / "seed200006" / "case.json").read_text())
+    meta["parameters"]["soil"]["friction"] = 0.3
+    (other / "cases" / "seed200006" / "case.json").write_text(json.dumps(meta))
+    with pytest.raises(SystemExit, match="seed200005 and seed200006 are different cases"):
+        ensemble.study_of_case_dirs(other)
+
+    twice = workdir_of(tmp_path / "b", names=("seed200005",))
+    shutil.copytree(RECORDS / "seed200005", twice / "cases" / "again")
+    with pytest.raises(SystemExit, match="more than one finished case of seed 200005"):
+        ensemble.study_of_case_dirs(twice)
+
+
+def test_a_path_that_is_neither_a_result_nor_a_work_directory_is_refused_by_name(tmp_path):
+    (tmp_path / "empty" / "cases").mkdir(parents=True)
+    (tmp_path / "flat").mkdir()
+    (tmp_path / "bad.json").write_text("{not json")
+    for path, message in ((tmp_path / "nowhere", "no such file or work directory"),
+                          (tmp_path / "flat", "no cases/ here: not a work directory of finished cases"),
+                          (tmp_path / "empty", "no finished case under cases/"),
+                          (tmp_path / "bad.json", "not an `asdem noise --json` result")):
+        done = subprocess.run([sys.executable, str(REPO / "bench" / "ensemble.py"), str(path), str(path)],
+                              capture_output=True, text=True, cwd=REPO)
+        assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr

@@ -1,13 +1,16 @@
 """The ensemble test of a lever that changes the packing: two `asdem noise` studies of the
 same case and seeds, the baseline and the lever, compared index by index.
 
-    python bench/ensemble.py BASELINE LEVER [--index velocity_threshold ...]
+    python bench/ensemble.py BASELINE LEVER [--index velocity_threshold ...] [--read-with indices.NAME=VALUE ...]
 
 BASELINE and LEVER are each an `asdem noise --json` output, or a work directory whose
 ``cases/ID/`` hold finished cases of one case over packing seeds (an `asdem noise` study's,
 the kept runs of bench/fillend.py's ``settled/`` or ``fixed/``, bench/rewave.py's): those are
-read again from their records with today's index settings, no LIGGGHTS run, so that kept
-records judge a new lever without being rerun. A lever that changes the
+read again from their records, no LIGGGHTS run, so that kept records judge a new lever
+without being rerun. Every case of a directory is read alike: with today's index defaults and
+the ``--read-with`` settings, not with the ``[indices]`` its case.json recorded (a bench's
+``--lever indices...`` puts its reading there). A JSON result's values are as its study
+read them. A lever that changes the
 realisation of the soil (fill or compression protocol, shared packings, insertion) cannot
 be judged run by run; it passes when, for every index, over the seeds (>= 8 each):
 
@@ -32,6 +35,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -42,6 +46,7 @@ from orchestrator import config as cfg  # noqa: E402
 from orchestrator.casedir import read_case_json, read_run_record  # noqa: E402
 from orchestrator.errors import ConfigError  # noqa: E402
 from orchestrator.evaluate import evaluate  # noqa: E402
+from orchestrator.indices import IndexSettings  # noqa: E402
 from orchestrator.models import RunRecord  # noqa: E402
 from orchestrator.noise import index_values, noise_summary  # noqa: E402
 
@@ -134,17 +139,24 @@ def noise_study(case: Path, seeds: int, first_seed: int, sets: list[str], workdi
     return json.loads(out.read_text())
 
 
-def read_again(case_dir: Path, record: RunRecord) -> tuple[str, dict[str, float]]:
-    """A finished case's status and index values, read again from its records with today's
-    index settings (no LIGGGHTS run)."""
-    record, indices = evaluate(case_dir, record)
+def read_again(case_dir: Path, record: RunRecord, reading: dict | None = None) -> tuple[str, dict[str, float]]:
+    """A finished case's status and index values, read again from its records (no LIGGGHTS
+    run): with the index settings ``reading``, or the case's own when None."""
+    record, indices = evaluate(case_dir, record, settings=reading)
     return record.status, index_values(indices, record.packing)
 
 
-def study_of_case_dirs(workdir: Path) -> dict:
+def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
     """The finished cases under ``workdir/cases/`` as an `asdem noise --json` result, each read
-    again with today's index settings. They must be one case over packing seeds: case files
-    that differ in anything but ``particles.seed``, or two cases of one seed, are refused."""
+    again with the index settings ``reading`` (unset ones at today's defaults; None: {}),
+    whatever their case.json recorded. They must be one case over packing seeds: case files
+    that differ in anything but ``particles.seed`` and their ``[indices]``, or two cases of
+    one seed, are refused."""
+    reading = dict(reading or {})
+    try:
+        settings = asdict(IndexSettings.from_mapping(reading))
+    except ConfigError as exc:
+        raise SystemExit(f"--read-with: {exc}") from None
     cases = workdir / "cases"
     if not cases.is_dir():
         raise SystemExit(f"{workdir}: no cases/ here: not a work directory of finished cases (cases/ID/)")
@@ -162,13 +174,14 @@ def study_of_case_dirs(workdir: Path) -> dict:
         except ConfigError as exc:
             raise SystemExit(f"{d}: {exc}") from None
         seed = int(parameters["particles"]["seed"])
-        this_case = {**parameters, "particles": {**parameters["particles"], "seed": None}}
+        # the seed is what varies; the [indices] are a reading, and every case is read alike here
+        this_case = {**parameters, "particles": {**parameters["particles"], "seed": None}, "indices": None}
         if case_of is None:
             case_of, name = (d, this_case), meta.get("name")
         elif this_case != case_of[1]:
             raise SystemExit(f"{workdir}: {case_of[0].name} and {d.name} are different cases, not one case "
                              "over packing seeds")
-        status, values = read_again(d, record)
+        status, values = read_again(d, record, reading)
         runs.append({"seed": seed, "case_id": d.name, "status": status, "wall_time": record.wall_time,
                      "values": values})
         if status == "ok":
@@ -180,15 +193,27 @@ def study_of_case_dirs(workdir: Path) -> dict:
     if twice:
         raise SystemExit(f"{workdir}: more than one finished case of seed {', '.join(map(str, twice))}")
     usable = [r["values"] for r in runs if r["status"] == "ok"]
-    return {"case": name, "seeds": sorted(seeds), "workdir": str(workdir), "runs": runs,
+    return {"case": name, "seeds": sorted(seeds), "workdir": str(workdir), "index_settings": settings, "runs": runs,
             "usable": len(usable), "core_seconds_per_run": sum(costs) / len(costs) if costs else None,
             "summary": noise_summary(usable)}
 
 
-def load_study(path: Path) -> dict:
-    """An `asdem noise --json` file, or a work directory of finished cases (read again)."""
+def reading_of(overrides: list[str]) -> dict:
+    """``indices.NAME=VALUE`` options as index settings (the values parsed as --set parses them)."""
+    bad = [o for o in overrides if not o.partition("=")[0].strip().startswith("indices.")]
+    if bad:
+        raise SystemExit(f"--read-with takes index settings, indices.NAME=VALUE; not {', '.join(bad)}")
+    try:
+        return cfg.apply_overrides({"indices": {}}, overrides)["indices"]
+    except ConfigError as exc:
+        raise SystemExit(str(exc)) from None
+
+
+def load_study(path: Path, reading: dict | None = None) -> dict:
+    """An `asdem noise --json` file, or a work directory of finished cases read again with
+    the index settings ``reading``."""
     if path.is_dir():
-        return study_of_case_dirs(path)
+        return study_of_case_dirs(path, reading)
     if not path.exists():
         raise SystemExit(f"{path}: no such file or work directory")
     try:
@@ -202,11 +227,20 @@ def main() -> None:
     ap.add_argument("baseline", type=Path, help="an `asdem noise --json` file, or a work directory with cases/ID/")
     ap.add_argument("lever", type=Path, help="the same, for the lever")
     ap.add_argument("--index", action="append", default=None)
+    ap.add_argument("--read-with", action="append", default=[], metavar="indices.NAME=VALUE",
+                    help="an index setting to read work directories' records with (repeatable; the rest at "
+                         "today's defaults), e.g. indices.detect_fraction=0.05")
     args = ap.parse_args()
-    base, lever = load_study(args.baseline), load_study(args.lever)
+    if args.read_with and not (args.baseline.is_dir() or args.lever.is_dir()):
+        raise SystemExit("--read-with reads the records of work directories; both are JSON results, "
+                         "whose values are as their studies read them")
+    base, lever = (load_study(p, reading_of(args.read_with)) for p in (args.baseline, args.lever))
     if base["seeds"] != lever["seeds"]:
         print(f"warning: different seeds ({base['seeds']} vs {lever['seeds']})", file=sys.stderr)
-    emit({"baseline": str(args.baseline), "lever": str(args.lever), **compare(base, lever, args.index)})
+    emit({"baseline": str(args.baseline), "lever": str(args.lever),
+          # how each directory's records were read (None: a JSON result, read by its study)
+          "index_settings": [base.get("index_settings"), lever.get("index_settings")],
+          **compare(base, lever, args.index)})
 
 
 if __name__ == "__main__":

@@ -28,11 +28,14 @@ SEVERE_FLAGS = ("implausible_velocity", "frequency_at_search_edge")
 PREVIEW_POINTS = 800
 
 
-def read_case_signal(case_dir: str | Path) -> tuple[ReceiverSignal, dict[str, Any], dict[str, Any]]:
+def read_case_signal(case_dir: str | Path, settings: dict[str, Any] | None = None
+                     ) -> tuple[ReceiverSignal, dict[str, Any], dict[str, Any]]:
     """Read a finished case directory: ``(signal, wave_meta, index_settings)``.
 
     ``wave_meta`` is the ``"wave"`` object of ``case.json`` (``dt``, ``path_length``,
-    ``frequency``, ...); ``index_settings`` is its ``"indices"`` object ({} if absent).
+    ``frequency``, ...); ``index_settings`` is its ``"indices"`` object ({} if absent), or
+    ``settings`` when given: another reading of the same records, whose ``baseline`` then
+    sets how the signal is read too.
     ``recv_reference.txt`` is optional: without it the raw excited force is used (and
     :func:`orchestrator.indices.compute_indices` flags ``no_reference``).
     """
@@ -41,9 +44,10 @@ def read_case_signal(case_dir: str | Path) -> tuple[ReceiverSignal, dict[str, An
     wave = case.get("wave")
     if not isinstance(wave, dict):
         raise OutputError('no "wave" object', path=case_dir / casedir.CASE_JSON)
-    settings = case.get("indices") or {}
-    if not isinstance(settings, dict):
-        raise OutputError('"indices" is not an object', path=case_dir / casedir.CASE_JSON)
+    if settings is None:
+        settings = case.get("indices") or {}
+        if not isinstance(settings, dict):
+            raise OutputError('"indices" is not an object', path=case_dir / casedir.CASE_JSON)
     excited, reference = casedir.read_records(case_dir)
     dt = wave.get("dt")
     sig = receiver_signal(excited, reference, dt=float(dt) if dt is not None else None,
@@ -66,9 +70,11 @@ def case_indices(case_dir: str | Path, picker: str | None = None) -> Indices:
     return case_signal_and_indices(case_dir, picker)[1]
 
 
-def case_signal_and_indices(case_dir: str | Path, picker: str | None = None) -> tuple[ReceiverSignal, Indices]:
-    """Like :func:`case_indices`, also returning the signal (for plots)."""
-    sig, wave, settings = read_case_signal(case_dir)
+def case_signal_and_indices(case_dir: str | Path, picker: str | None = None,
+                            settings: dict[str, Any] | None = None) -> tuple[ReceiverSignal, Indices]:
+    """Like :func:`case_indices`, also returning the signal (for plots); ``settings``: index
+    settings to read the records with instead of the case's own (see :func:`read_case_signal`)."""
+    sig, wave, settings = read_case_signal(case_dir, settings)
     where = Path(case_dir) / casedir.CASE_JSON
     values = {}
     for key in ("path_length", "frequency"):
@@ -89,12 +95,14 @@ def signal_preview(time, force) -> dict[str, list[float]]:
             "force": [float(f"{f:.6g}") for f in force[::step]], "units": {"time": "s", "force": "N"}}
 
 
-def evaluate(case_dir: Path, record: RunRecord) -> tuple[RunRecord, dict[str, Any] | None]:
-    """The indices of a finished run (or None), and the record with its final status."""
+def evaluate(case_dir: Path, record: RunRecord, settings: dict[str, Any] | None = None
+             ) -> tuple[RunRecord, dict[str, Any] | None]:
+    """The indices of a finished run (or None), and the record with its final status;
+    ``settings``: index settings to read it with instead of the case's own."""
     if not record.ok or casedir.is_packing(case_dir):
         return record, None
     try:
-        signal, ind = case_signal_and_indices(case_dir)
+        signal, ind = case_signal_and_indices(case_dir, settings=settings)
     except OutputError as exc:
         return replace(record, status="bad-output", reason=str(exc)), None
     indices = ind.to_json()

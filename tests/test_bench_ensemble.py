@@ -38,7 +38,7 @@ def test_kept_cases_read_again_are_a_noise_study_of_their_seeds(tmp_path):
     for run in study["runs"]:
         case_dir = tmp_path / "cases" / run["case_id"]
         assert run["seed"] == SEEDS[run["case_id"]] and run["status"] == "ok"
-        record, indices = evaluate(case_dir, read_run_record(case_dir))
+        record, indices = evaluate(case_dir, read_run_record(case_dir), settings={})
         assert run["values"] == index_values(indices, record.packing)
         # the plate stress is the packing report's, as recorded by the run
         recorded = json.loads((case_dir / "run.json").read_text())["packing"]["plate_stress"]
@@ -47,6 +47,27 @@ def test_kept_cases_read_again_are_a_noise_study_of_their_seeds(tmp_path):
     assert study["summary"]["velocity_threshold"]["mean"] == pytest.approx(sum(velocities) / 2)
     wall = [json.loads((tmp_path / "cases" / n / "run.json").read_text())["wall_time"] for n in SEEDS]
     assert study["core_seconds_per_run"] == pytest.approx(2 * sum(wall) / 2)  # 2 ranks a case
+
+
+def test_every_case_is_read_alike_whatever_reading_its_case_json_recorded(tmp_path):
+    # a bench's `--lever indices...` records its reading in case.json; 200006's precursor
+    # lobe (5.3 % of the largest swing) is the first wave at 5 % detection, not at 10 %
+    plain = ensemble.study_of_case_dirs(workdir_of(tmp_path / "plain"))
+    marked = workdir_of(tmp_path / "marked")
+    for name in SEEDS:
+        meta = json.loads((marked / "cases" / name / "case.json").read_text())
+        meta["indices"] = meta["parameters"]["indices"] = {"detect_fraction": 0.05, "cycle_hysteresis": 0.0}
+        (marked / "cases" / name / "case.json").write_text(json.dumps(meta))
+    today = ensemble.study_of_case_dirs(marked)
+    assert [r["values"] for r in today["runs"]] == [r["values"] for r in plain["runs"]]
+    assert today["index_settings"]["detect_fraction"] == plain["index_settings"]["detect_fraction"] == 0.1
+
+    at_5 = ensemble.study_of_case_dirs(marked, ensemble.reading_of(["indices.detect_fraction=0.05",
+                                                                   "indices.cycle_hysteresis=0"]))
+    assert at_5["index_settings"]["detect_fraction"] == 0.05
+    moved = {r["case_id"]: r["values"]["dominant_frequency"] for r in at_5["runs"]}
+    before = {r["case_id"]: r["values"]["dominant_frequency"] for r in plain["runs"]}
+    assert abs(moved["seed200006"] / before["seed200006"] - 1) > 0.2
 
 
 def test_a_study_against_its_own_records_passes_run_by_run_with_no_difference(tmp_path):
@@ -78,6 +99,13 @@ def test_a_path_that_is_neither_a_result_nor_a_work_directory_is_refused_by_name
                           (tmp_path / "flat", "no cases/ here: not a work directory of finished cases"),
                           (tmp_path / "empty", "no finished case under cases/"),
                           (tmp_path / "bad.json", "not an `asdem noise --json` result")):
-        done = subprocess.run([sys.executable, str(REPO / "bench" / "ensemble.py"), str(path), str(path)],
-                              capture_output=True, text=True, cwd=REPO)
+        argv = [sys.executable, str(REPO / "bench" / "ensemble.py"), str(path), str(path)]
+        done = subprocess.run(argv, capture_output=True, text=True, cwd=REPO)
+        assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    workdir = workdir_of(tmp_path / "w")
+    for extra, message in ((["--read-with", "soil.friction=0.3"], "--read-with takes index settings"),
+                           (["--read-with", "indices.detect_fraction=2"], "detect_fraction must be in (0, 1)"),
+                           (["--read-with", "indices.nonsense=1"], "nonsense")):
+        done = subprocess.run([sys.executable, str(REPO / "bench" / "ensemble.py"), str(workdir), str(workdir),
+                               *extra], capture_output=True, text=True, cwd=REPO)
         assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr

@@ -240,7 +240,9 @@ def main() -> None:
     emit({"baseline": str(args.baseline), "lever": str(args.lever),
           # how each directory's records were read (None: a JSON result, read by its study)
           "index_settings": [base.get("index_settings"), lever.get("index_settings")],
-          **compare(base, lever, args.index)})
+          **compare(base, lever, args.index),
+          # seed by seed, what both tests were computed from
+          "runs": {"baseline": base.get("runs"), "lever": lever.get("runs")}})
 
 
 if __name__ == "__main__":

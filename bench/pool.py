@@ -155,8 +155,8 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
     shape of an `asdem noise` result as far as ensemble.compare reads it: each index's
     n, mean and SD, the seeds' own values where the part kept them, the fill steps (no
     timings: they were measured in other sittings), the index settings it was read with.
-    The parts must be of ``case`` with the overrides ``sets``, of the fixed-fill case
-    ``parameters`` (where a part recorded them: earlier ones did not), read with the new
+    The parts must be of ``case``, of the fixed-fill case ``parameters`` where a part recorded
+    them (else, as earlier parts did not, with the same overrides ``sets``), read with the new
     lever's ``index_settings``, and together cover exactly ``seeds``, so that a new lever
     is judged on the seeds, the case and the reading the baseline ran (without
     ``index_settings``, the parts must agree with the first)."""
@@ -168,9 +168,11 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
             raise SystemExit(f"{name}: benchmark = {part.get('benchmark')!r}: not a bench/fillend.py result")
         if part.get("case") != case:
             raise SystemExit(f"{name}: case = {part.get('case')!r}, but this study's is {case!r}")
-        if identity(part, "set") != identity({"set": sets}, "set"):
-            raise SystemExit(f"{name}: set = {part.get('set')!r}, but this study's is {sets!r}")
         recorded = part.get("baseline_parameters")
+        # where the part recorded its baseline's parameters, those are compared in full below;
+        # the overrides that led to them may differ (a case file changed since, put back by --set)
+        if (recorded is None or parameters is None) and identity(part, "set") != identity({"set": sets}, "set"):
+            raise SystemExit(f"{name}: set = {part.get('set')!r}, but this study's is {sets!r}")
         if recorded is None:
             print(f"warning: {name} does not record its baseline's case parameters; "
                   f"that it is the same case as {case} is not checked", file=sys.stderr)

@@ -127,8 +127,15 @@ def test_a_recorded_baseline_of_other_seeds_or_another_case_is_refused():
     parts = {"a.json": part(200_001, values[:4], values[:4], params)}
     with pytest.raises(SystemExit, match="covers seeds 200001-200004 .4., this study seeds 200001-200008 .8."):
         pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_009), params)
+    # a part that did not record its baseline's parameters is judged by its overrides
+    legacy = {"a.json": part(200_001, values[:4], values[:4], None)}
     with pytest.raises(SystemExit, match="a.json: set = \\[\\], but this study's is \\['soil.friction=0.5'\\]"):
-        pool.recorded_baseline(parts, "cases/demo.toml", ["soil.friction=0.5"], range(200_001, 200_005), params)
+        pool.recorded_baseline(legacy, "cases/demo.toml", ["soil.friction=0.5"], range(200_001, 200_005), params)
+    # one that did, by those parameters: a --set that puts back the recorded case (the case
+    # file changed since) is the same case, whatever overrides led to it
+    base = pool.recorded_baseline(parts, "cases/demo.toml", ["protocol.fill_duration=0.15"],
+                                  range(200_001, 200_005), params)
+    assert len(base["runs"]) == 4
     other = {"name": "demo", "protocol": {"fill_duration": 0.1}}
     with pytest.raises(SystemExit, match="another case than cases/demo.toml today .it differs in protocol"):
         pool.recorded_baseline(parts, "cases/demo.toml", [], range(200_001, 200_005), other)
@@ -174,17 +181,26 @@ def test_a_recorded_baseline_read_with_other_index_settings_is_refused_naming_th
 
 
 def test_fillend_refuses_the_recorded_study_bench_baseline_for_a_lever_read_otherwise_before_any_run(tmp_path):
-    # the three recorded parts of the study's bench were read at 5 % detection, no hysteresis
+    # the recorded parts of the study's bench were read at 5 % detection, no hysteresis. The
+    # two that record their case's parameters (seeds 200005-200008), at the wave step they
+    # ran ("auto"; the case file's is 5e-7 s since): the same case, so the reading is what
+    # is refused
     parts = [REPO / "bench" / "results" / f"fillend-study-bench-{p}-2026-12-17{s}.json"
-             for p, s in (("4seeds-partial", ""), ("seeds-5-6", "b"), ("seeds-7-8", ""))]
+             for p, s in (("seeds-5-6", "b"), ("seeds-7-8", ""))]
     argv = [sys.executable, str(REPO / "bench" / "fillend.py"), "--case", "cases/study-bench.toml",
-            "--settled-speed", "0.01", "--seeds", "8", "--workdir", str(tmp_path / "w"),
+            "--settled-speed", "0.01", "--first-seed", "200005", "--seeds", "4", "--workdir", str(tmp_path / "w"),
+            "--set", "protocol.wave_time_step=auto",
             *[a for p in parts for a in ("--baseline-json", str(p))],
             "--lever", "indices.detect_fraction=0.1", "--lever", "indices.cycle_hysteresis=0.1"]
     done = subprocess.run(argv, capture_output=True, text=True, cwd=REPO, timeout=300)
     assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr
     assert "its baseline was read with indices.cycle_hysteresis = 0.0, indices.detect_fraction = 0.05" in done.stderr
     assert not (tmp_path / "w").exists()
+    # without the --set, the case file's 5e-7 s wave makes them another case
+    done = subprocess.run([a for a in argv if a not in ("--set", "protocol.wave_time_step=auto")],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr
+    assert "its baseline is another case than cases/study-bench.toml today (it differs in protocol)" in done.stderr
 
 
 @pytest.mark.parametrize("argv, message", [(["--seeds", "1"], "--seeds must be >= 2"),

@@ -44,7 +44,7 @@ from _common import REPO, emit  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator.casedir import read_case_json, read_run_record  # noqa: E402
-from orchestrator.errors import ConfigError  # noqa: E402
+from orchestrator.errors import ConfigError, OutputError  # noqa: E402
 from orchestrator.evaluate import evaluate  # noqa: E402
 from orchestrator.indices import IndexSettings  # noqa: E402
 from orchestrator.models import RunRecord  # noqa: E402
@@ -165,13 +165,15 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
         record = read_run_record(d)
         if record is None or not record.ok:
             continue
-        meta = read_case_json(d)
         try:
+            meta = read_case_json(d)
+            if not isinstance(meta.get("parameters"), dict):
+                raise OutputError('no "parameters" object', path=d / "case.json")
             # through today's case model: a case.json written before a field was added reads it
             # at its default, so kept runs of one case from several sittings stay one case
             parameters = cfg.case_from_dict(cfg.trim_dump(meta["parameters"]),
                                             str(d / "case.json")).model_dump(mode="json")
-        except ConfigError as exc:
+        except (ConfigError, OutputError) as exc:
             raise SystemExit(f"{d}: {exc}") from None
         seed = int(parameters["particles"]["seed"])
         # the seed is what varies; the [indices] are a reading, and every case is read alike here

@@ -77,13 +77,18 @@ def test_a_study_against_its_own_records_passes_run_by_run_with_no_difference(tm
     assert "run by run" in result["passed"]
 
 
-def test_kept_cases_of_two_different_cases_or_of_one_seed_twice_are_refused(tmp_path):
+def test_kept_cases_of_two_different_cases_of_one_seed_twice_or_without_parameters_are_refused(tmp_path):
     other = workdir_of(tmp_path / "a")
     meta = json.loads((other / "cases" / "seed200006" / "case.json").read_text())
     meta["parameters"]["soil"]["friction"] = 0.3
     (other / "cases" / "seed200006" / "case.json").write_text(json.dumps(meta))
     with pytest.raises(SystemExit, match="seed200005 and seed200006 are different cases"):
         ensemble.study_of_case_dirs(other)
+
+    broken = workdir_of(tmp_path / "c", names=("seed200005",))
+    (broken / "cases" / "seed200005" / "case.json").write_text("{}")
+    with pytest.raises(SystemExit, match='seed200005.*no "parameters" object'):
+        ensemble.study_of_case_dirs(broken)
 
     twice = workdir_of(tmp_path / "b", names=("seed200005",))
     shutil.copytree(RECORDS / "seed200005", twice / "cases" / "again")

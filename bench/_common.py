@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -13,6 +14,12 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 CASES = REPO / "cases"
+
+
+def arg_parser(doc: str | None) -> argparse.ArgumentParser:
+    """A bench's command line. Its --help opens with the bench's whole docstring (what it
+    measures, how to run it, what its test is), not a first line cut mid-sentence."""
+    return argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 def cpu_model() -> str | None:

@@ -7,12 +7,12 @@ Run: python bench/analysis.py [--repeats N]
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
 
 import numpy as np
+from _common import arg_parser
 
 from orchestrator.analysis import fit_surface, reduce_terms
 from orchestrator.design import Factor, box_behnken
@@ -50,7 +50,7 @@ def once(df, fs) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = arg_parser(__doc__)
     ap.add_argument("--repeats", type=int, default=5)
     n = ap.parse_args().repeats
     df, fs = table()

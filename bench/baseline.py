@@ -20,7 +20,6 @@ screening's effects and their standard errors, the factors kept and the verdicts
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 import time
@@ -28,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import CASES, REPO, emit  # noqa: E402
+from _common import CASES, REPO, arg_parser, emit  # noqa: E402
 from recovery import campaign_copy  # noqa: E402
 
 from orchestrator.campaign import load_campaign  # noqa: E402
@@ -91,7 +90,7 @@ def summary(campaign: Path, epoch: float, wall: float) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("campaign", type=Path, nargs="?", default=CASES / "demo-calibration.toml")
     ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "baseline")
     ap.add_argument("--rounds", action="store_true", help="keep the campaign's refinement rounds")

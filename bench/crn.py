@@ -18,7 +18,6 @@ design)`` (a standard error falls as one over the square root of the runs). JSON
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import subprocess
@@ -27,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import CASES, REPO, emit  # noqa: E402
+from _common import CASES, REPO, arg_parser, emit  # noqa: E402
 from recovery import campaign_copy  # noqa: E402
 
 from orchestrator.campaign import load_campaign  # noqa: E402
@@ -72,7 +71,7 @@ def cost_and_effects(campaign: Path) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("campaign", type=Path, nargs="?", default=CASES / "demo-calibration.toml")
     ap.add_argument("--independent-replicates", type=int, default=1)
     ap.add_argument("--workdir", type=Path, default=REPO / "runs" / "crn")

@@ -30,17 +30,15 @@ JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import subprocess
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import REPO, emit  # noqa: E402
+from _common import REPO, arg_parser, emit  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator.casedir import read_case_json, read_run_record  # noqa: E402
@@ -154,7 +152,7 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
     one seed, are refused."""
     reading = dict(reading or {})
     try:
-        settings = asdict(IndexSettings.from_mapping(reading))
+        settings = IndexSettings.filled(reading)
     except ConfigError as exc:
         raise SystemExit(f"--read-with: {exc}") from None
     cases = workdir / "cases"
@@ -225,10 +223,12 @@ def load_study(path: Path, reading: dict | None = None) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("baseline", type=Path, help="an `asdem noise --json` file, or a work directory with cases/ID/")
     ap.add_argument("lever", type=Path, help="the same, for the lever")
-    ap.add_argument("--index", action="append", default=None)
+    ap.add_argument("--index", action="append", default=None, metavar="NAME",
+                    help="an index to judge, as `asdem noise --json` names it (repeatable; default: "
+                         + ", ".join(DEFAULT_INDICES) + "), e.g. whole_record_frequency")
     ap.add_argument("--read-with", action="append", default=[], metavar="indices.NAME=VALUE",
                     help="an index setting to read work directories' records with (repeatable; the rest at "
                          "today's defaults), e.g. indices.detect_fraction=0.05")
@@ -237,6 +237,11 @@ def main() -> None:
         raise SystemExit("--read-with reads the records of work directories; both are JSON results, "
                          "whose values are as their studies read them")
     base, lever = (load_study(p, reading_of(args.read_with)) for p in (args.baseline, args.lever))
+    reported = sorted(set(base["summary"]) & set(lever["summary"]))
+    unknown = [n for n in args.index or [] if n not in reported]
+    if unknown:
+        raise SystemExit(f"--index {', '.join(unknown)}: not an index both studies report; they report "
+                         f"{', '.join(reported)}")
     if base["seeds"] != lever["seeds"]:
         print(f"warning: different seeds ({base['seeds']} vs {lever['seeds']})", file=sys.stderr)
     emit({"baseline": str(args.baseline), "lever": str(args.lever),

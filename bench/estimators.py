@@ -18,14 +18,13 @@ than at the default fraction: whether the flag marks the records whose reading m
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import emit  # noqa: E402
+from _common import arg_parser, emit  # noqa: E402
 
 from orchestrator.errors import AsdemError  # noqa: E402
 from orchestrator.evaluate import SEVERE_FLAGS, read_case_signal  # noqa: E402
@@ -52,7 +51,7 @@ def case_dirs(paths: list[Path]) -> list[Path]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--label", default="")
     args = ap.parse_args()

@@ -29,7 +29,6 @@ with each seed's values (to pool it with a part on other seeds: bench/pool.py).
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import statistics
@@ -38,7 +37,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import CASES, REPO, emit  # noqa: E402
+from _common import CASES, REPO, arg_parser, emit  # noqa: E402
 from ensemble import compare, noise_study  # noqa: E402
 from pool import read_parts, recorded_baseline  # noqa: E402
 
@@ -97,7 +96,7 @@ def steps_summary(steps: list[int]) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("--case", type=Path, default=CASES / "demo.toml")
     ap.add_argument("--settled-speed", type=float, default=0.05, help="m/s (protocol.settled_speed of the lever)")
     ap.add_argument("--seeds", type=int, default=16)

@@ -18,14 +18,13 @@ Run: python bench/fillstep.py [--case cases/demo.toml] [--seeds 8] [--first-seed
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import CASES, REPO, emit  # noqa: E402
+from _common import CASES, REPO, arg_parser, emit  # noqa: E402
 from ensemble import compare, noise_study  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
@@ -33,7 +32,7 @@ from orchestrator.config import load_case  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("--case", type=Path, default=CASES / "demo.toml")
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--first-seed", type=int, default=200_001)

@@ -34,7 +34,6 @@ configuration's wall time (the protocol JSON's ``wall_s.fresh``, or ``--fresh-wa
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import sqlite3
@@ -44,7 +43,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import emit  # noqa: E402
+from _common import arg_parser, emit  # noqa: E402
 
 LOOP = re.compile(r"^Loop time of (\S+) on \d+ procs for (\d+) steps", re.M)
 RUN = re.compile(r"^run\s+(\d+)", re.M)
@@ -131,7 +130,7 @@ def predict(fresh: dict, literal_deck: dict, k: dict[str, float]) -> dict[str, f
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("workdir", type=Path)
     ap.add_argument("--protocol-json", type=Path, default=None,
                     help="the protocol run's JSON, for the fresh configuration's wall time")

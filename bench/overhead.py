@@ -9,12 +9,11 @@ Run: python bench/overhead.py [--case cases/demo.toml] [--repeats 3]
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from pathlib import Path
 
-from _common import CASES, emit, summary, timed
+from _common import CASES, arg_parser, emit, summary, timed
 
 from orchestrator.casedir import write_case_dir
 from orchestrator.config import load_case
@@ -25,7 +24,7 @@ SETTINGS = ["protocol.early_stop=false"]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("--case", type=Path, default=CASES / "demo.toml")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()

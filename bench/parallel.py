@@ -8,12 +8,11 @@ Run: python bench/parallel.py [--case cases/smoke.toml] [--cases 4]
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
 
-from _common import CASES, emit
+from _common import CASES, arg_parser, emit
 
 from orchestrator.casedir import write_case_dir
 from orchestrator.config import load_case
@@ -31,7 +30,7 @@ def run(dirs: list[Path], jobs: int) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("--case", type=Path, default=CASES / "smoke.toml")
     ap.add_argument("--cases", type=int, default=4)
     args = ap.parse_args()

@@ -18,15 +18,13 @@ JSON on stdout.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import emit  # noqa: E402
+from _common import arg_parser, emit  # noqa: E402
 from ensemble import RUN_BY_RUN_PCT, ensemble_test, pool_summaries  # noqa: E402
 
 from orchestrator.errors import ConfigError  # noqa: E402
@@ -63,7 +61,7 @@ def read_with(part: dict, side: str, name: str) -> dict:
                  if v is not None}
         recorded = {**LEGACY_INDEX_DEFAULTS, **given}
     try:
-        return asdict(IndexSettings.from_mapping(recorded))
+        return IndexSettings.filled(recorded)
     except ConfigError as exc:
         raise SystemExit(f"{name}: its {side} side's index settings: {exc}") from None
 
@@ -225,7 +223,7 @@ def pool_counts(parts: list[dict]) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("parts", type=Path, nargs="+")
     args = ap.parse_args()
     if len(args.parts) < 2:

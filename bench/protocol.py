@@ -48,14 +48,13 @@ apart would take for the protocol's.
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import tempfile
 import time
 from pathlib import Path
 
-from _common import CASES, emit
+from _common import CASES, arg_parser, emit
 import pandas as pd
 from rich.console import Console
 
@@ -219,7 +218,7 @@ def compare_conclusions(a: dict, ref: dict) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("--stage", default="screening", choices=["screening", "surface"])
     ap.add_argument("--configs", default=DEFAULT_CONFIGS,
                     help=f"comma-separated, from {', '.join(CONFIGS)} (default {DEFAULT_CONFIGS}); "

@@ -12,7 +12,6 @@ a whole-wall receiver is the force over a constant area: the same indices.) JSON
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from dataclasses import replace
@@ -23,7 +22,7 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import emit  # noqa: E402
+from _common import arg_parser, emit  # noqa: E402
 
 from orchestrator.casedir import read_run_record  # noqa: E402
 from orchestrator.evaluate import read_case_signal  # noqa: E402
@@ -60,7 +59,7 @@ def paired(ratios: list[float]) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("workdirs", type=Path, nargs="+")
     args = ap.parse_args()
     result = {}

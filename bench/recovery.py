@@ -24,7 +24,6 @@ cores).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import tomllib
@@ -32,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import REPO, emit  # noqa: E402
+from _common import REPO, arg_parser, emit  # noqa: E402
 
 from orchestrator import calibrate as pipeline  # noqa: E402
 from orchestrator import config as cfg  # noqa: E402
@@ -93,7 +92,7 @@ def campaign_copy(campaign: Path, path: Path, updates: dict, drop: tuple[str, ..
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("campaign", type=Path)
     ap.add_argument("--soil", action="append", default=[], metavar="NAME=VALUE", required=True)
     ap.add_argument("--seeds", type=int, default=8)

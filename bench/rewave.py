@@ -24,7 +24,6 @@ summaries and the tests.
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as futures
 import os
 import shutil
@@ -34,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import REPO, emit  # noqa: E402
+from _common import REPO, arg_parser, emit  # noqa: E402
 from ensemble import compare, read_again  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
@@ -112,7 +111,7 @@ def as_study(runs: list[dict]) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("source", type=Path, help="an `asdem noise` workdir (its cases/ID directories)")
     ap.add_argument("--set", dest="sets", action="append", required=True, metavar="NAME=VALUE")
     ap.add_argument("--workdir", type=Path, default=None)

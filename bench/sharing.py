@@ -21,7 +21,6 @@ the shared fill's offset, and what sharing across the others costs.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import sys
@@ -30,7 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from _common import CASES, REPO, emit  # noqa: E402
+from _common import CASES, REPO, arg_parser, emit  # noqa: E402
 from ensemble import compare  # noqa: E402
 from recovery import campaign_copy  # noqa: E402
 from rich.console import Console  # noqa: E402
@@ -88,7 +87,7 @@ def study(campaign: Path, point: dict[str, float], seeds: list[int]) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("campaign", type=Path, nargs="?", default=CASES / "demo-calibration.toml")
     ap.add_argument("--point", action="append", default=[], metavar="NAME=VALUE",
                     help="a factor's value at the point (others: the far corner's)")

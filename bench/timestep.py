@@ -8,13 +8,12 @@ Run: python bench/timestep.py [--case cases/demo.toml]
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
-from _common import CASES, emit
+from _common import CASES, arg_parser, emit
 
 from orchestrator import config as cfg
 from orchestrator.casedir import write_case_dir
@@ -27,7 +26,7 @@ STEPS = [1e-8, 2e-8, 5e-8, 1e-7, 2e-7, 5e-7, 1e-6]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = arg_parser(__doc__)
     ap.add_argument("--case", type=Path, default=CASES / "demo.toml")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="asdem-timestep-"))

@@ -16,7 +16,6 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -796,7 +795,7 @@ def index_settings_json(case: Case) -> dict[str, Any]:
 def effective_index_settings(case: Case) -> dict[str, Any]:
     """Every index setting the case's records are read with, defaults filled in: what a
     result must be recomputed for when it changes (a default changes with asdem)."""
-    return asdict(IndexSettings.from_mapping(index_settings_json(case)))
+    return IndexSettings.filled(index_settings_json(case))
 
 
 def canonical_parameters(case: Case) -> dict[str, Any]:

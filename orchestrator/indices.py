@@ -223,6 +223,17 @@ class IndexSettings:
                 ) from None
         return cls(**kwargs)
 
+    @classmethod
+    def filled(cls, data: Mapping[str, Any] | None) -> dict[str, Any]:
+        """Every setting a case's records are read with, as a plain dict: ``data`` (a case
+        file's ``"indices"`` object, checked as :meth:`from_mapping` checks it) with the
+        unset ones at today's defaults. What a recorded reading is compared by.
+
+        >>> IndexSettings.filled({"picker": "aic"})["picker"], IndexSettings.filled(None)["picker"]
+        ('aic', 'threshold')
+        """
+        return asdict(cls.from_mapping(data))
+
 
 @dataclass(frozen=True)
 class FirstWave:

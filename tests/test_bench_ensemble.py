@@ -110,7 +110,8 @@ def test_a_path_that_is_neither_a_result_nor_a_work_directory_is_refused_by_name
     workdir = workdir_of(tmp_path / "w")
     for extra, message in ((["--read-with", "soil.friction=0.3"], "--read-with takes index settings"),
                            (["--read-with", "indices.detect_fraction=2"], "detect_fraction must be in (0, 1)"),
-                           (["--read-with", "indices.nonsense=1"], "nonsense")):
+                           (["--read-with", "indices.nonsense=1"], "nonsense"),
+                           (["--index", "velocity"], "--index velocity: not an index both studies report")):
         done = subprocess.run([sys.executable, str(REPO / "bench" / "ensemble.py"), str(workdir), str(workdir),
                                *extra], capture_output=True, text=True, cwd=REPO)
         assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
@@ -236,6 +237,13 @@ def test_settings_defaults_and_validation():
                 {"unknown": 1}, {"threshold_k": "5"}):
         with pytest.raises(ConfigError):
             IndexSettings.from_mapping(bad)
+        with pytest.raises(ConfigError):
+            IndexSettings.filled(bad)
+    # every setting, the given ones as given and the rest at their defaults
+    filled = IndexSettings.filled({"detect_fraction": 0.05})
+    assert set(filled) == {f.name for f in fields(IndexSettings)}
+    assert filled["detect_fraction"] == 0.05 and filled["picker"] == IndexSettings().picker
+    assert IndexSettings.filled(None) == IndexSettings.filled({}) == asdict(IndexSettings())
 
 
 @pytest.mark.parametrize("picker", PICKERS)

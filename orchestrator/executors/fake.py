@@ -10,7 +10,7 @@ reports through the same :class:`~orchestrator.executors.base.Executor` interfac
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -62,5 +62,5 @@ class FakeExecutor(Executor):
             indices: dict[str, Any] = dict(self.model(meta["parameters"]))
             # as the real evaluate(): the indices say which settings computed them
             indices["flags"] = []
-            indices["settings"] = asdict(IndexSettings.from_mapping(meta.get("indices") or {}))
+            indices["settings"] = IndexSettings.filled(meta.get("indices"))
             on_finished(d, RunRecord(meta["case_id"], "ok", "finished", 0.1, 0, packing=dict(self.packing)), indices)

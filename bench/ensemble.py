@@ -149,7 +149,7 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
     again with the index settings ``reading`` (unset ones at today's defaults; None: {}),
     whatever their case.json recorded. They must be one case over packing seeds: case files
     that differ in anything but ``particles.seed`` and their ``[indices]``, or two cases of
-    one seed, are refused."""
+    one seed, or cases run on different rank counts, are refused."""
     reading = dict(reading or {})
     try:
         settings = IndexSettings.filled(reading)
@@ -171,21 +171,29 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
             # at its default, so kept runs of one case from several sittings stay one case
             parameters = cfg.case_from_dict(cfg.trim_dump(meta["parameters"]),
                                             str(d / "case.json")).model_dump(mode="json")
+            execution = meta.get("execution") or {}
+            ranks = execution.get("np", 1) if isinstance(execution, dict) else None
+            if isinstance(ranks, bool) or not isinstance(ranks, int) or ranks < 1:
+                raise OutputError(f'"execution" says no rank count ({execution!r})', path=d / "case.json")
         except (ConfigError, OutputError) as exc:
             raise SystemExit(f"{d}: {exc}") from None
         seed = int(parameters["particles"]["seed"])
-        # the seed is what varies; the [indices] are a reading, and every case is read alike here
-        this_case = {**parameters, "particles": {**parameters["particles"], "seed": None}, "indices": None}
+        # the seed is what varies; the [indices] are a reading, and every case is read alike here.
+        # The rank count is not among the parameters but splits the domain otherwise: another
+        # realisation of the soil, as another seed is
+        this_case = {**parameters, "particles": {**parameters["particles"], "seed": None}, "indices": None,
+                     "ranks": ranks}
         if case_of is None:
             case_of, name = (d, this_case), meta.get("name")
         elif this_case != case_of[1]:
+            differ = sorted(k for k in {*this_case, *case_of[1]} if this_case.get(k) != case_of[1].get(k))
             raise SystemExit(f"{workdir}: {case_of[0].name} and {d.name} are different cases, not one case "
-                             "over packing seeds")
+                             f"over packing seeds (they differ in {', '.join(differ)})")
         status, values = read_again(d, record, reading)
         runs.append({"seed": seed, "case_id": d.name, "status": status, "wall_time": record.wall_time,
                      "values": values})
         if status == "ok":
-            costs.append(record.wall_time * int(meta.get("execution", {}).get("np", 1)))
+            costs.append(record.wall_time * ranks)
     if not runs:
         raise SystemExit(f"{workdir}: no finished case under cases/")
     seeds = [r["seed"] for r in runs]

@@ -82,12 +82,24 @@ def test_kept_cases_of_two_different_cases_of_one_seed_twice_or_without_paramete
     meta = json.loads((other / "cases" / "seed200006" / "case.json").read_text())
     meta["parameters"]["soil"]["friction"] = 0.3
     (other / "cases" / "seed200006" / "case.json").write_text(json.dumps(meta))
-    with pytest.raises(SystemExit, match="seed200005 and seed200006 are different cases"):
+    with pytest.raises(SystemExit, match=r"seed200005 and seed200006 are different cases.*differ in soil\)"):
         ensemble.study_of_case_dirs(other)
+
+    ranks = workdir_of(tmp_path / "r")
+    meta = json.loads((ranks / "cases" / "seed200006" / "case.json").read_text())
+    meta["execution"]["np"] = 1
+    (ranks / "cases" / "seed200006" / "case.json").write_text(json.dumps(meta))
+    with pytest.raises(SystemExit, match=r"seed200005 and seed200006 are different cases.*differ in ranks\)"):
+        ensemble.study_of_case_dirs(ranks)
 
     broken = workdir_of(tmp_path / "c", names=("seed200005",))
     (broken / "cases" / "seed200005" / "case.json").write_text("{}")
     with pytest.raises(SystemExit, match='seed200005.*no "parameters" object'):
+        ensemble.study_of_case_dirs(broken)
+    meta = json.loads((RECORDS / "seed200005" / "case.json").read_text())
+    meta["execution"] = "two"
+    (broken / "cases" / "seed200005" / "case.json").write_text(json.dumps(meta))
+    with pytest.raises(SystemExit, match='seed200005.*"execution" says no rank count'):
         ensemble.study_of_case_dirs(broken)
 
     twice = workdir_of(tmp_path / "b", names=("seed200005",))

@@ -144,6 +144,19 @@ def read_again(case_dir: Path, record: RunRecord, reading: dict | None = None) -
     return record.status, index_values(indices, record.packing)
 
 
+def ranks_of(meta: dict, case_json: Path) -> int:
+    """The MPI ranks a finished case ran on, from its case.json: the rank count its run key
+    was made for (``identity``), else, in a case.json without one, ``execution.np``. Another
+    rank count splits the domain otherwise: another realisation of the soil."""
+    identity, execution = meta.get("identity"), meta.get("execution")
+    ranks = (identity.get("ranks") if isinstance(identity, dict) and "ranks" in identity
+             else execution.get("np", 1) if isinstance(execution, dict) else None)
+    if isinstance(ranks, bool) or not isinstance(ranks, int) or ranks < 1:
+        raise OutputError(f"no rank count (identity.ranks or execution.np): {identity!r}, {execution!r}",
+                          path=case_json)
+    return ranks
+
+
 def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
     """The finished cases under ``workdir/cases/`` as an `asdem noise --json` result, each read
     again with the index settings ``reading`` (unset ones at today's defaults; None: {}),
@@ -171,16 +184,12 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
             # at its default, so kept runs of one case from several sittings stay one case
             parameters = cfg.case_from_dict(cfg.trim_dump(meta["parameters"]),
                                             str(d / "case.json")).model_dump(mode="json")
-            execution = meta.get("execution") or {}
-            ranks = execution.get("np", 1) if isinstance(execution, dict) else None
-            if isinstance(ranks, bool) or not isinstance(ranks, int) or ranks < 1:
-                raise OutputError(f'"execution" says no rank count ({execution!r})', path=d / "case.json")
+            ranks = ranks_of(meta, d / "case.json")
         except (ConfigError, OutputError) as exc:
             raise SystemExit(f"{d}: {exc}") from None
         seed = int(parameters["particles"]["seed"])
         # the seed is what varies; the [indices] are a reading, and every case is read alike here.
-        # The rank count is not among the parameters but splits the domain otherwise: another
-        # realisation of the soil, as another seed is
+        # The rank count is not among the parameters, and another is another realisation
         this_case = {**parameters, "particles": {**parameters["particles"], "seed": None}, "indices": None,
                      "ranks": ranks}
         if case_of is None:

@@ -34,11 +34,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import REPO, arg_parser, emit  # noqa: E402
-from ensemble import compare, read_again  # noqa: E402
+from ensemble import compare, ranks_of, read_again  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator import launch  # noqa: E402
 from orchestrator.casedir import read_case_json, read_run_record, write_case_dir, write_run_record  # noqa: E402
+from orchestrator.errors import OutputError  # noqa: E402
 from orchestrator.models import RunRecord  # noqa: E402
 from orchestrator.noise import summarize  # noqa: E402
 from orchestrator.render import render_case  # noqa: E402
@@ -53,12 +54,26 @@ FROM_SOURCE = ("packing.restart", "log.packing", "packing_report.json")
 DAMPING_FIELDS = ("soil.restitution", "contacts.soil_steel.restitution", "contacts.soil_pzt.restitution")
 
 
+def source_ranks(source: Path, meta: dict) -> int:
+    """The ranks a source case ran on (bench/ensemble.ranks_of), or a refusal naming it."""
+    try:
+        return ranks_of(meta, source / "case.json")
+    except OutputError as exc:
+        raise SystemExit(str(exc)) from None
+
+
 def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> dict:
     """One source case with ``sets``: its new case directory run from the source's packing."""
     meta = read_case_json(source)
+    # the waves on the ranks the packing ran on, as the source's own wave runs were; the new
+    # case.json says so (its parameters hold no execution settings: without the source's,
+    # it recorded 1 rank and its costs came out halved)
+    ranks = source_ranks(source, meta)
     data = cfg.apply_overrides(cfg.trim_dump(meta["parameters"]), sets)
+    if isinstance(meta.get("execution"), dict):
+        data["execution"] = meta["execution"]
     case = cfg.case_from_dict(data, f"{source.name} with {' '.join(sets)}")
-    deck = render_case(case)
+    deck = render_case(case, ranks=ranks)
     if not damping and deck.files["in.packing"] != (source / "in.packing").read_text():
         raise SystemExit(f"{' '.join(sets)} changes the packing deck of {source}: not a wave-side setting "
                          "(run `asdem noise` with it and bench/ensemble.py's ensemble test instead; "
@@ -70,7 +85,6 @@ def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> d
         for name in FROM_SOURCE:
             if (source / name).exists():
                 shutil.copy2(source / name, directory / name)
-        ranks = int(meta.get("execution", {}).get("np", 1))
         stages, start = [], time.monotonic()
         reference_kept = deck.files["in.wave_reference"] == (source / "in.wave_reference").read_text()
         if reference_kept:
@@ -132,7 +146,7 @@ def main() -> None:
     if not sources:
         raise SystemExit(f"{args.source}: no finished case with its packing.restart under cases/")
     out = args.workdir or REPO / "runs" / f"rewave-{args.source.name}"
-    ranks = int(read_case_json(sources[0][0]).get("execution", {}).get("np", 1))
+    ranks = source_ranks(sources[0][0], read_case_json(sources[0][0]))
     jobs = args.jobs or max(1, (os.cpu_count() or 1) // ranks)
     base_runs = []
     for d, record in sources:

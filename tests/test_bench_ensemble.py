@@ -87,7 +87,7 @@ def test_kept_cases_of_two_different_cases_of_one_seed_twice_or_without_paramete
 
     ranks = workdir_of(tmp_path / "r")
     meta = json.loads((ranks / "cases" / "seed200006" / "case.json").read_text())
-    meta["execution"]["np"] = 1
+    meta["identity"]["ranks"] = 1   # run with --np 1; execution.np, the case's default, unchanged
     (ranks / "cases" / "seed200006" / "case.json").write_text(json.dumps(meta))
     with pytest.raises(SystemExit, match=r"seed200005 and seed200006 are different cases.*differ in ranks\)"):
         ensemble.study_of_case_dirs(ranks)
@@ -97,9 +97,10 @@ def test_kept_cases_of_two_different_cases_of_one_seed_twice_or_without_paramete
     with pytest.raises(SystemExit, match='seed200005.*no "parameters" object'):
         ensemble.study_of_case_dirs(broken)
     meta = json.loads((RECORDS / "seed200005" / "case.json").read_text())
+    del meta["identity"]
     meta["execution"] = "two"
     (broken / "cases" / "seed200005" / "case.json").write_text(json.dumps(meta))
-    with pytest.raises(SystemExit, match='seed200005.*"execution" says no rank count'):
+    with pytest.raises(SystemExit, match="seed200005.*no rank count"):
         ensemble.study_of_case_dirs(broken)
 
     twice = workdir_of(tmp_path / "b", names=("seed200005",))

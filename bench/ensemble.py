@@ -24,7 +24,8 @@ on the seeds both studies ran, every index within 2 % of the baseline's. Both te
 reported when the seeds match, and ``passed`` says which one the lever passed.
 
 It also reports the cost: core seconds per run of each study (wall time x ranks) and
-their ratio (meaningful only when both studies ran on an otherwise idle machine). Prints
+their ratio (meaningful only when both studies ran on an otherwise idle machine). A work
+directory of bench/rewave.py's reruns has none: its wall times are the waves' alone. Prints
 JSON.
 """
 
@@ -144,6 +145,11 @@ def read_again(case_dir: Path, record: RunRecord, reading: dict | None = None) -
     return record.status, index_values(indices, record.packing)
 
 
+#: the reason bench/rewave.py records on a case whose waves it reran from another case's
+#: packing: its wall time is the waves', not a whole run's
+WAVES_RERUN = "finished (waves rerun from the source's packing)"
+
+
 def ranks_of(meta: dict, case_json: Path) -> int:
     """The MPI ranks a finished case ran on, from its case.json: the rank count its run key
     was made for (``identity``), else, in a case.json without one, ``execution.np``. Another
@@ -202,7 +208,7 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
         runs.append({"seed": seed, "case_id": d.name, "status": status, "wall_time": record.wall_time,
                      "values": values})
         if status == "ok":
-            costs.append(record.wall_time * ranks)
+            costs.append(None if record.reason == WAVES_RERUN else record.wall_time * ranks)
     if not runs:
         raise SystemExit(f"{workdir}: no finished case under cases/")
     seeds = [r["seed"] for r in runs]
@@ -211,7 +217,8 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
         raise SystemExit(f"{workdir}: more than one finished case of seed {', '.join(map(str, twice))}")
     usable = [r["values"] for r in runs if r["status"] == "ok"]
     return {"case": name, "seeds": sorted(seeds), "workdir": str(workdir), "index_settings": settings, "runs": runs,
-            "usable": len(usable), "core_seconds_per_run": sum(costs) / len(costs) if costs else None,
+            "usable": len(usable),
+            "core_seconds_per_run": sum(costs) / len(costs) if costs and None not in costs else None,
             "summary": noise_summary(usable)}
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import REPO, arg_parser, emit  # noqa: E402
-from ensemble import compare, ranks_of, read_again  # noqa: E402
+from ensemble import WAVES_RERUN, compare, ranks_of, read_again  # noqa: E402
 
 from orchestrator import config as cfg  # noqa: E402
 from orchestrator import launch  # noqa: E402
@@ -97,7 +97,7 @@ def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> d
         ok = all(s.returncode == 0 for s in stages)
         source_record = read_run_record(source)
         record = RunRecord(case_id=deck.case_id, status="ok" if ok else "failed",
-                           reason="finished (waves rerun from the source's packing)" if ok else "a wave run failed",
+                           reason=WAVES_RERUN if ok else "a wave run failed",
                            wall_time=time.monotonic() - start, returncode=stages[-1].returncode,
                            stages=stages, packing=source_record.packing if source_record else {})
         write_run_record(directory, record)

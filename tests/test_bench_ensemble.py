@@ -49,6 +49,17 @@ def test_kept_cases_read_again_are_a_noise_study_of_their_seeds(tmp_path):
     assert study["core_seconds_per_run"] == pytest.approx(2 * sum(wall) / 2)  # 2 ranks a case
 
 
+def test_a_directory_of_wave_reruns_has_no_cost_per_run(tmp_path):
+    # bench/rewave.py's records time the two wave runs only: no whole run's core seconds
+    workdir = workdir_of(tmp_path)
+    run_json = workdir / "cases" / "seed200006" / "run.json"
+    record = json.loads(run_json.read_text())
+    run_json.write_text(json.dumps({**record, "reason": ensemble.WAVES_RERUN}))
+    study = ensemble.study_of_case_dirs(workdir)
+    assert study["usable"] == 2 and study["core_seconds_per_run"] is None
+    assert ensemble.compare(study, study)["cost_ratio"] is None
+
+
 def test_every_case_is_read_alike_whatever_reading_its_case_json_recorded(tmp_path):
     # a bench's `--lever indices...` records its reading in case.json; 200006's precursor
     # lobe (5.3 % of the largest swing) is the first wave at 5 % detection, not at 10 %

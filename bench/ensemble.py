@@ -10,9 +10,14 @@ read again from their records, no LIGGGHTS run, so that kept records judge a new
 without being rerun. Every case of a directory is read alike: with today's index defaults and
 the ``--read-with`` settings, not with the ``[indices]`` its case.json recorded (a bench's
 ``--lever indices...`` puts its reading there). A JSON result's values are as its study
-read them. A lever that changes the
-realisation of the soil (fill or compression protocol, shared packings, insertion) cannot
-be judged run by run; it passes when, for every index, over the seeds (>= 8 each):
+read them. ``FILE:fixed`` or ``FILE:settled`` is one side of a bench/fillend.py or
+bench/pool.py result, its summaries as recorded (the fixed fill of a study whose runs are
+gone, say): it must have been read with the same index settings as the other study (read a
+work directory alike with ``--read-with``), and it has no cost (another sitting's).
+
+A lever that changes the realisation of the soil (fill or compression protocol, shared
+packings, insertion) cannot be judged run by run; it passes when, for every index, over the
+seeds (>= 8 each):
 
 - the means differ by at most two standard errors of the difference, **and** by at most
   3 % of the baseline's mean;
@@ -233,22 +238,127 @@ def reading_of(overrides: list[str]) -> dict:
         raise SystemExit(str(exc)) from None
 
 
+# bench/fillend.py results written before 2026-12-17 do not record the index settings
+# their records were read with: these defaults of the time (docs/noise.md#index-estimators)
+# under the case's own [indices], which they record in baseline_parameters
+LEGACY_INDEX_DEFAULTS = {"detect_fraction": 0.05, "cycle_hysteresis": 0.0}
+
+
+def seed_range(part: dict, name: str) -> range:
+    try:
+        return range(int(part["first_seed"]), int(part["first_seed"]) + int(part["seeds"]))
+    except (KeyError, TypeError, ValueError):
+        raise SystemExit(f"{name}: no first_seed and seeds: not a bench/fillend.py result") from None
+
+
+def read_with(part: dict, which: str, name: str) -> dict:
+    """The index settings (every one) that a part's side ``which``, "fixed" or "settled", was
+    read with."""
+    if "index_settings" in part:
+        # a setting added since the part was written takes its default, which keeps the
+        # reading of before (min_first_wave_margin, added 2026-12-17, only sets a flag)
+        recorded = part["index_settings"][which]
+    elif any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
+        raise SystemExit(f"{name}: it overrides index settings but does not record what its records "
+                         "were read with (written before 2026-12-17): it cannot be compared")
+    else:
+        given = {k: v for k, v in ((part.get("baseline_parameters") or {}).get("indices") or {}).items()
+                 if v is not None}
+        recorded = {**LEGACY_INDEX_DEFAULTS, **given}
+    try:
+        return IndexSettings.filled(recorded)
+    except ConfigError as exc:
+        raise SystemExit(f"{name}: its {which} side's index settings: {exc}") from None
+
+
+def side(test: dict, i: int, name: str, index: str) -> dict:
+    """Side ``i`` (0: the baseline, 1: the lever) of a recorded ensemble test of one index:
+    its n, mean and SD."""
+    if "mean" not in test:
+        raise SystemExit(f"{name}: {index} has no means ({test.get('verdict')}): nothing to pool")
+    return {"n": test["n"][i], "mean": test["mean"][i], "sd": test["sd"][i]}
+
+
+#: a bench/fillend.py or bench/pool.py result holds two studies: its baseline, the fixed
+#: fill, and its lever, the settled end (in this order in each test's n, mean and SD)
+RECORDED_SIDES = ("fixed", "settled")
+
+
+def recorded_side(result: dict, which: str, name: str) -> dict:
+    """Side ``which`` of a bench/fillend.py or bench/pool.py result as a study, in the
+    shape ``compare`` reads (pure but for the refusals): each tested index's n, mean and
+    SD, the seeds' values where the result kept them, its seeds, the index settings its
+    records were read with. No cost per run: it ran in another sitting."""
+    if result.get("benchmark") not in ("fillend", "pool"):
+        raise SystemExit(f"{name}: benchmark = {result.get('benchmark')!r}: not a bench/fillend.py or "
+                         "bench/pool.py result, whose sides are fixed and settled")
+    if which not in RECORDED_SIDES:
+        raise SystemExit(f"{name}: no side {which!r}; its sides are {' and '.join(RECORDED_SIDES)}")
+    if result["benchmark"] == "pool" and "index_settings" not in result:
+        # its parts may have been read with their cases' own [indices], which it did not keep
+        raise SystemExit(f"{name}: a bench/pool.py result written before 2026-12-17 does not record "
+                         "the index settings its parts were read with; pool its parts again")
+    i = RECORDED_SIDES.index(which)
+    parts = result.get("parts") if result["benchmark"] == "pool" else [result]
+    seeds = sorted(s for part in parts or [] for s in seed_range(part, name))
+    runs = (result.get("runs") or {}).get(which) or []
+    return {"case": result.get("case"), "seeds": seeds, "recorded_in": name, "runs": runs,
+            "index_settings": read_with(result, which, name),
+            "summary": {index: side(test, i, name, index) for index, test in (result.get("tests") or {}).items()},
+            "core_seconds_per_run": None}
+
+
 def load_study(path: Path, reading: dict | None = None) -> dict:
-    """An `asdem noise --json` file, or a work directory of finished cases read again with
-    the index settings ``reading``."""
+    """An `asdem noise --json` file; ``FILE:fixed`` or ``FILE:settled``, a side of a
+    bench/fillend.py or bench/pool.py result; or a work directory of finished cases read
+    again with the index settings ``reading``."""
     if path.is_dir():
         return study_of_case_dirs(path, reading)
+    file, colon, which = str(path).rpartition(":")
+    if colon and not path.exists():
+        path = Path(file)
+    else:
+        which = None
     if not path.exists():
         raise SystemExit(f"{path}: no such file or work directory")
     try:
-        return json.loads(path.read_text())
+        result = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise SystemExit(f"{path}: not an `asdem noise --json` result ({exc})") from None
+    if not isinstance(result, dict):
+        raise SystemExit(f"{path}: not an `asdem noise --json` result (a JSON {type(result).__name__})")
+    if which is not None:
+        return recorded_side(result, which, str(path))
+    if result.get("benchmark") in ("fillend", "pool"):
+        raise SystemExit(f"{path}: a bench/{result['benchmark']}.py result holds two studies: name one, "
+                         + " or ".join(f"{path}:{w}" for w in RECORDED_SIDES))
+    return result
+
+
+def check_read_alike(base: dict, lever: dict, names: tuple[str, str]) -> None:
+    """Refuse two studies whose records were read with other index settings, where both
+    say what they were read with: their indices are not the same numbers."""
+    a, b = base.get("index_settings"), lever.get("index_settings")
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return   # an `asdem noise --json` result does not record its reading
+    changed = sorted(k for k in {*a, *b} if a.get(k) != b.get(k))
+    if not changed:
+        return
+    message = (f"{names[0]} was read with " + ", ".join(f"indices.{k} = {a.get(k)!r}" for k in changed)
+               + f", {names[1]} with " + ", ".join(repr(b.get(k)) for k in changed)
+               + ": their indices are not the same numbers")
+    if ("recorded_in" in base) != ("recorded_in" in lever):
+        # one is a recorded side, the other a work directory, which can be read again alike
+        recorded = a if "recorded_in" in base else b
+        message += ". Read the work directory alike: " + " ".join(
+            f"--read-with indices.{k}={recorded.get(k)!r}" for k in changed)
+    raise SystemExit(message)
 
 
 def main() -> None:
     ap = arg_parser(__doc__)
-    ap.add_argument("baseline", type=Path, help="an `asdem noise --json` file, or a work directory with cases/ID/")
+    ap.add_argument("baseline", type=Path, help="an `asdem noise --json` file, a work directory with cases/ID/, "
+                                                "or FILE:fixed / FILE:settled of a bench/fillend.py or pool.py result")
     ap.add_argument("lever", type=Path, help="the same, for the lever")
     ap.add_argument("--index", action="append", default=None, metavar="NAME",
                     help="an index to judge, as `asdem noise --json` names it (repeatable; default: "
@@ -261,6 +371,7 @@ def main() -> None:
         raise SystemExit("--read-with reads the records of work directories; both are JSON results, "
                          "whose values are as their studies read them")
     base, lever = (load_study(p, reading_of(args.read_with)) for p in (args.baseline, args.lever))
+    check_read_alike(base, lever, (str(args.baseline), str(args.lever)))
     reported = sorted(set(base["summary"]) & set(lever["summary"]))
     unknown = [n for n in args.index or [] if n not in reported]
     if unknown:

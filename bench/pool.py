@@ -25,45 +25,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import arg_parser, emit  # noqa: E402
-from ensemble import RUN_BY_RUN_PCT, ensemble_test, pool_summaries  # noqa: E402
+from ensemble import (RUN_BY_RUN_PCT, ensemble_test, pool_summaries, read_with, recorded_side,  # noqa: E402
+                      seed_range, side)
 
-from orchestrator.errors import ConfigError  # noqa: E402
-from orchestrator.indices import IndexSettings  # noqa: E402
 
 # what must be the same in every part for the parts to be one study (and the index
 # settings its records were read with: read_with)
 SAME = ("benchmark", "case", "set", "lever")
-# bench/fillend.py results written before 2026-12-17 do not record the index settings
-# their records were read with: these defaults of the time (docs/noise.md#index-estimators)
-# under the case's own [indices], which they record in baseline_parameters
-LEGACY_INDEX_DEFAULTS = {"detect_fraction": 0.05, "cycle_hysteresis": 0.0}
-
-
-def seed_range(part: dict, name: str) -> range:
-    try:
-        return range(int(part["first_seed"]), int(part["first_seed"]) + int(part["seeds"]))
-    except (KeyError, TypeError, ValueError):
-        raise SystemExit(f"{name}: no first_seed and seeds: not a bench/fillend.py result") from None
-
-
-def read_with(part: dict, side: str, name: str) -> dict:
-    """The index settings (every one) that a part's ``side``, "fixed" or "settled", was
-    read with."""
-    if "index_settings" in part:
-        # a setting added since the part was written takes its default, which keeps the
-        # reading of before (min_first_wave_margin, added 2026-12-17, only sets a flag)
-        recorded = part["index_settings"][side]
-    elif any(s.startswith("indices.") for s in [*part.get("set", []), *part.get("lever", [])]):
-        raise SystemExit(f"{name}: it overrides index settings but does not record what its records "
-                         "were read with (written before 2026-12-17): it cannot be compared")
-    else:
-        given = {k: v for k, v in ((part.get("baseline_parameters") or {}).get("indices") or {}).items()
-                 if v is not None}
-        recorded = {**LEGACY_INDEX_DEFAULTS, **given}
-    try:
-        return IndexSettings.filled(recorded)
-    except ConfigError as exc:
-        raise SystemExit(f"{name}: its {side} side's index settings: {exc}") from None
 
 
 def identity(part: dict, key: str):
@@ -103,12 +71,6 @@ def check_disjoint_seeds(parts: dict[str, dict]) -> None:
             if seed in seen:
                 raise SystemExit(f"{name}: seed {seed} is also in {seen[seed]}; the parts must not share seeds")
             seen[seed] = name
-
-
-def side(test: dict, i: int, name: str, index: str) -> dict:
-    if "mean" not in test:
-        raise SystemExit(f"{name}: {index} has no means ({test.get('verdict')}): nothing to pool")
-    return {"n": test["n"][i], "mean": test["mean"][i], "sd": test["sd"][i]}
 
 
 def pool(parts: dict[str, dict]) -> dict:
@@ -193,9 +155,9 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
     if covered != list(seeds):
         raise SystemExit(f"the recorded baseline covers seeds {covered[0]}-{covered[-1]} ({len(covered)}), "
                          f"this study seeds {seeds.start}-{seeds.stop - 1} ({len(seeds)}): they must be the same")
-    summary = {index: pool_summaries([side(p["tests"][index], 0, name, index) for name, p in parts.items()])
-               for index in first["tests"]}
-    runs = [run for p in parts.values() for run in p.get("runs", {}).get("fixed", [])]
+    sides = [recorded_side(p, "fixed", name) for name, p in parts.items()]
+    summary = {index: pool_summaries([s["summary"][index] for s in sides]) for index in first["tests"]}
+    runs = [run for s in sides for run in s["runs"]]
     # no core seconds: the recorded runs' sittings are not this one, so no cost ratio
     return {"summary": summary, "runs": runs, "recorded_in": list(parts),
             "index_settings": reading,

@@ -139,3 +139,55 @@ def test_a_path_that_is_neither_a_result_nor_a_work_directory_is_refused_by_name
         done = subprocess.run([sys.executable, str(REPO / "bench" / "ensemble.py"), str(workdir), str(workdir),
                                *extra], capture_output=True, text=True, cwd=REPO)
         assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+# the study's fixed 0.15 s fill on the study's bench: its runs are gone, its summaries kept
+POOLED = REPO / "bench" / "results" / "fillend-study-bench-1cm-8seeds-pooled-2026-12-17.json"
+
+
+def test_a_side_of_a_recorded_result_is_a_study_whose_test_is_the_recorded_one():
+    recorded = json.loads(POOLED.read_text())
+    fixed, settled = (ensemble.load_study(Path(f"{POOLED}:{w}")) for w in ("fixed", "settled"))
+    assert fixed["seeds"] == settled["seeds"] == list(range(200001, 200009))
+    assert fixed["summary"]["plate_stress"]["mean"] == recorded["tests"]["plate_stress"]["mean"][0]
+    assert settled["summary"]["plate_stress"]["sd"] == recorded["tests"]["plate_stress"]["sd"][1]
+    # read with the old estimator's 5 % detection, as the pool recorded
+    assert fixed["index_settings"]["detect_fraction"] == 0.05 and fixed["core_seconds_per_run"] is None
+    result = ensemble.compare(fixed, settled, list(recorded["tests"]))
+    assert result["tests"] == recorded["tests"] and result["verdict"] == recorded["verdict"] == "fail"
+    assert result["cost_ratio"] is None
+
+
+def test_a_work_directory_against_a_recorded_side_must_be_read_alike(tmp_path):
+    workdir = workdir_of(tmp_path)
+    argv = [sys.executable, str(REPO / "bench" / "ensemble.py"), f"{POOLED}:fixed", str(workdir)]
+    done = subprocess.run(argv, capture_output=True, text=True, cwd=REPO)
+    assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr
+    assert "indices.detect_fraction = 0.05" in done.stderr and "their indices are not the same numbers" in done.stderr
+    assert "--read-with indices.cycle_hysteresis=0.0 --read-with indices.detect_fraction=0.05" in done.stderr
+
+    alike = ["--read-with", "indices.detect_fraction=0.05", "--read-with", "indices.cycle_hysteresis=0.0",
+             "--index", "velocity_threshold", "--index", "plate_stress"]
+    done = subprocess.run([*argv, *alike], capture_output=True, text=True, cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    recorded = json.loads(POOLED.read_text())["tests"]["plate_stress"]
+    plate = result["tests"]["plate_stress"]
+    assert plate["mean"][0] == recorded["mean"][0] and plate["n"] == [8, 2] and not plate["enough_seeds"]
+    study = ensemble.study_of_case_dirs(workdir)
+    assert plate["mean"][1] == pytest.approx(study["summary"]["plate_stress"]["mean"])
+    assert result["cost_ratio"] is None and "different seeds" in done.stderr
+
+
+def test_a_recorded_result_without_a_side_or_of_another_kind_is_refused_by_name(tmp_path):
+    noise = tmp_path / "noise.json"
+    noise.write_text(json.dumps({"seeds": [1, 2], "summary": {}, "runs": []}))
+    legacy_pool = REPO / "bench" / "results" / "fillend-study-bench-8seeds-pooled-2026-12-17.json"
+    for path, message in ((POOLED, "holds two studies: name one"),
+                          (Path(f"{POOLED}:lever"), "no side 'lever'; its sides are fixed and settled"),
+                          (Path(f"{noise}:fixed"), "not a bench/fillend.py or bench/pool.py result"),
+                          (Path(f"{tmp_path}/none.json:fixed"), "none.json: no such file"),
+                          (Path(f"{legacy_pool}:fixed"), "does not record the index settings its parts")):
+        argv = [sys.executable, str(REPO / "bench" / "ensemble.py"), str(path), str(path)]
+        done = subprocess.run(argv, capture_output=True, text=True, cwd=REPO)
+        assert done.returncode != 0 and message in done.stderr and "Traceback" not in done.stderr, done.stderr

@@ -168,6 +168,18 @@ def ranks_of(meta: dict, case_json: Path) -> int:
     return ranks
 
 
+def differing(a: dict, b: dict) -> list[str]:
+    """The keys whose values differ between two mappings, sorted (pure)."""
+    return sorted(k for k in {*a, *b} if a.get(k) != b.get(k))
+
+
+def read_otherwise(first: str, a: dict, second: str, b: dict, changed: list[str]) -> str:
+    """How two readings differ in the settings ``changed``: "FIRST was read with
+    indices.K = A, SECOND with B" (pure)."""
+    return (f"{first} was read with " + ", ".join(f"indices.{k} = {a.get(k)!r}" for k in changed)
+            + f", {second} with " + ", ".join(repr(b.get(k)) for k in changed))
+
+
 def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
     """The finished cases under ``workdir/cases/`` as an `asdem noise --json` result, each read
     again with the index settings ``reading`` (unset ones at today's defaults; None: {}),
@@ -206,7 +218,7 @@ def study_of_case_dirs(workdir: Path, reading: dict | None = None) -> dict:
         if case_of is None:
             case_of, name = (d, this_case), meta.get("name")
         elif this_case != case_of[1]:
-            differ = sorted(k for k in {*this_case, *case_of[1]} if this_case.get(k) != case_of[1].get(k))
+            differ = differing(this_case, case_of[1])
             raise SystemExit(f"{workdir}: {case_of[0].name} and {d.name} are different cases, not one case "
                              f"over packing seeds (they differ in {', '.join(differ)})")
         status, values = read_again(d, record, reading)
@@ -341,12 +353,10 @@ def check_read_alike(base: dict, lever: dict, names: tuple[str, str]) -> None:
     a, b = base.get("index_settings"), lever.get("index_settings")
     if not (isinstance(a, dict) and isinstance(b, dict)):
         return   # an `asdem noise --json` result does not record its reading
-    changed = sorted(k for k in {*a, *b} if a.get(k) != b.get(k))
+    changed = differing(a, b)
     if not changed:
         return
-    message = (f"{names[0]} was read with " + ", ".join(f"indices.{k} = {a.get(k)!r}" for k in changed)
-               + f", {names[1]} with " + ", ".join(repr(b.get(k)) for k in changed)
-               + ": their indices are not the same numbers")
+    message = read_otherwise(names[0], a, names[1], b, changed) + ": their indices are not the same numbers"
     if ("recorded_in" in base) != ("recorded_in" in lever):
         # one is a recorded side, the other a work directory, which can be read again alike
         recorded = a if "recorded_in" in base else b

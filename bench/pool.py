@@ -25,8 +25,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from _common import arg_parser, emit  # noqa: E402
-from ensemble import (RUN_BY_RUN_PCT, ensemble_test, pool_summaries, read_with, recorded_side,  # noqa: E402
-                      seed_range, side)
+from ensemble import (RUN_BY_RUN_PCT, differing, ensemble_test, pool_summaries, read_otherwise,  # noqa: E402
+                      read_with, recorded_side, seed_range, side)
 
 
 # what must be the same in every part for the parts to be one study (and the index
@@ -43,10 +43,6 @@ def identity(part: dict, key: str):
     return value
 
 
-def differing(a: dict, b: dict) -> list[str]:
-    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-
-
 def check_parts(parts: dict[str, dict]) -> None:
     """Refuse parts that are not one lever on disjoint seeds, naming the file and field."""
     (first_name, first), *rest = parts.items()
@@ -57,9 +53,7 @@ def check_parts(parts: dict[str, dict]) -> None:
         for which in ("fixed", "settled"):
             theirs, ours = read_with(first, which, first_name), read_with(part, which, name)
             if changed := differing(theirs, ours):
-                raise SystemExit(f"{name}: its {which} side was read with "
-                                 + ", ".join(f"indices.{k} = {ours.get(k)!r}" for k in changed)
-                                 + f", {first_name}'s with " + ", ".join(repr(theirs.get(k)) for k in changed)
+                raise SystemExit(read_otherwise(f"{name}: its {which} side", ours, f"{first_name}'s", theirs, changed)
                                  + ": their indices are not the same numbers")
     check_disjoint_seeds(parts)
 
@@ -144,9 +138,7 @@ def recorded_baseline(parts: dict[str, dict], case: str, sets: list[str], seeds:
         theirs = read_with(part, "fixed", name)
         if changed := differing(theirs, reading):
             raise SystemExit(
-                f"{name}: its baseline was read with "
-                + ", ".join(f"indices.{k} = {theirs.get(k)!r}" for k in changed)
-                + f", {against} with " + ", ".join(repr(reading.get(k)) for k in changed)
+                read_otherwise(f"{name}: its baseline", theirs, against, reading, changed)
                 + ": the indices would not compare. Read the lever alike ("
                 + " ".join(f"--lever indices.{k}={theirs.get(k)!r}" for k in changed)
                 + ") or run the baseline again")

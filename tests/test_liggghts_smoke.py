@@ -235,3 +235,32 @@ def test_missing_binary(tmp_path):
     assert r.returncode == 3
     run = json.loads(out.read_text())["run"]
     assert run["status"] == "missing-binary" and "no-liggghts" in run["reason"]
+
+
+def test_stepcost_bench_steps_a_kept_packing_under_each_setting(smoke_run, tmp_path):
+    # bench/stepcost.py on the session run's case directory: every one-rank setting runs the
+    # kept packing for the steps asked and reports where the time went
+    case_dir, _ = smoke_run
+    done = subprocess.run([sys.executable, str(ROOT / "bench" / "stepcost.py"), str(case_dir), "--steps", "30",
+                           "--rounds", "1", "--np", "1", "--workdir", str(tmp_path / "work")],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    settings = result["settings"]
+    assert list(settings) == ["shipped", "skin/2", "no-sort", "check-5", "plain-meshes"]
+    assert settings["shipped"]["ratio_to_shipped"] == 1.0
+    for name, setting in settings.items():
+        assert setting["grid"] == "1 by 1 by 1" and setting["loop_s"][0] > 0, name
+        assert {"pair", "neigh", "comm", "other"} <= set(setting["median_parts_s"]), name
+        log = (tmp_path / "work" / f"log.{name.replace('/', '-')}.0").read_text()
+        assert "Loop time of" in log and "for 30 steps" in log, name
+    # the deck read the case's own restart: as many atoms as the case's packing
+    atoms = int(json.loads((case_dir / "run.json").read_text())["packing"]["atoms"])
+    assert f"with {atoms} atoms" in (tmp_path / "work" / "log.shipped.0").read_text()
+    # a case directory without its packing is refused by name, with nothing timed
+    bare = tmp_path / "bare"
+    shutil.copytree(case_dir, bare, ignore=shutil.ignore_patterns(casedir.RESTART_FILE))
+    refused = subprocess.run([sys.executable, str(ROOT / "bench" / "stepcost.py"), str(bare)], capture_output=True,
+                             text=True, timeout=120, cwd=tmp_path)
+    assert refused.returncode != 0 and "no compressed packing to step from (packing.restart)" in refused.stderr
+    assert "Traceback" not in refused.stderr

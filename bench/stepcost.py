@@ -91,6 +91,8 @@ SETTINGS = {
     "bind-none": ("MPI ranks not bound to cores", lambda d: d),
 }
 LAUNCHER = {"bind-none": ["--bind-to", "none"]}
+#: a timed run's limit (s): 1,470 steps of the study's bench take ~12 s
+RUN_TIMEOUT = 3600
 #: settings that mean something only on several ranks
 MULTI_RANK = ("split-x", "bind-none")
 
@@ -131,8 +133,11 @@ def time_setting(work: Path, name: str, deck: str, ranks: int, index: int) -> di
     """One run of one setting's deck in ``work``; its loop time and breakdown from its log."""
     stem = f"{name.replace('/', '-')}.{index if index >= 0 else 'warm-up'}"
     (work / f"in.{stem}").write_text(deck)
-    done = subprocess.run(argv_for(name, f"in.{stem}", f"log.{stem}", ranks), cwd=work, capture_output=True,
-                          text=True, env=launch.run_environment(), stdin=subprocess.DEVNULL)
+    try:
+        done = subprocess.run(argv_for(name, f"in.{stem}", f"log.{stem}", ranks), cwd=work, capture_output=True,
+                              text=True, env=launch.run_environment(), stdin=subprocess.DEVNULL, timeout=RUN_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        raise SystemExit(f"setting {name!r} ran past {RUN_TIMEOUT} s in {work}: stopped") from None
     log = work / f"log.{stem}"
     text = log.read_text(errors="replace") if log.exists() else ""
     error = launch.first_error_line(done.stdout + text)
@@ -167,6 +172,27 @@ def case_inputs(case_dir: Path, ranks: int | None) -> tuple[str, str, int, str]:
     return deck, step.group(1), ranks, restart.group(1)
 
 
+def time_settings(work: Path, decks: dict[str, str], ranks: int, rounds: int, steps: int) -> dict:
+    """Every setting run ``rounds`` times in turn in ``work`` (which holds the restart and
+    the meshes), after one untimed run: their loop times, medians and parts."""
+    # one untimed run first: the first LIGGGHTS start of a sitting reads the restart cold
+    time_setting(work, "shipped", decks["shipped"], ranks, -1)
+    runs: dict[str, list[dict]] = {name: [] for name in decks}
+    for index in range(rounds):
+        for name, text in decks.items():
+            runs[name].append(time_setting(work, name, text, ranks, index))
+            print(f"round {index + 1}/{rounds} {name}: {runs[name][-1]['loop_s']:.2f} s", file=sys.stderr)
+    shipped = statistics.median(r["loop_s"] for r in runs["shipped"])
+    settings = {}
+    for name, rs in runs.items():
+        median = statistics.median(r["loop_s"] for r in rs)
+        parts = {k: statistics.median(r[k] for r in rs) for k in ("pair", "neigh", "comm", "other") if k in rs[0]}
+        settings[name] = {"what": SETTINGS[name][0], "grid": rs[0]["grid"], "loop_s": [r["loop_s"] for r in rs],
+                          "median_s": median, "ms_per_step": 1e3 * median / steps,
+                          "ratio_to_shipped": median / shipped, "median_parts_s": parts}
+    return settings
+
+
 def main() -> None:
     ap = arg_parser(__doc__)
     ap.add_argument("case_dir", type=Path, help="a finished case directory")
@@ -182,31 +208,20 @@ def main() -> None:
     deck, time_step, ranks, restart = case_inputs(case_dir, args.np)
     decks = setting_decks(stepping_deck(deck, time_step, args.steps), ranks)
     work = (args.workdir or Path(tempfile.mkdtemp(prefix="stepcost-"))).resolve()
-    work.mkdir(parents=True, exist_ok=True)
-    for name in (restart, MESH_DIR):  # the deck reads them by these relative names
-        if not (work / name).exists():
-            os.symlink(case_dir / name, work / name)
-    # one untimed run first: the first LIGGGHTS start of a sitting reads the restart cold
-    time_setting(work, "shipped", decks["shipped"], ranks, -1)
-    load_before = os.getloadavg()
-    runs: dict[str, list[dict]] = {name: [] for name in decks}
-    for index in range(args.rounds):
-        for name, text in decks.items():
-            runs[name].append(time_setting(work, name, text, ranks, index))
-            print(f"round {index + 1}/{args.rounds} {name}: {runs[name][-1]['loop_s']:.2f} s", file=sys.stderr)
-    medians = {name: statistics.median(r["loop_s"] for r in rs) for name, rs in runs.items()}
-    settings = {}
-    for name, rs in runs.items():
-        parts = {k: statistics.median(r[k] for r in rs) for k in ("pair", "neigh", "comm", "other") if k in rs[0]}
-        settings[name] = {"what": SETTINGS[name][0], "loop_s": [r["loop_s"] for r in rs],
-                          "grid": rs[0]["grid"], "median_s": medians[name], "ms_per_step": 1e3 * medians[name] / args.steps,
-                          "ratio_to_shipped": medians[name] / medians["shipped"], "median_parts_s": parts}
+    try:
+        work.mkdir(parents=True, exist_ok=True)
+        for name in (restart, MESH_DIR):  # the deck reads them by these relative names
+            if not (work / name).exists():
+                os.symlink(case_dir / name, work / name)
+        load_before = os.getloadavg()
+        settings = time_settings(work, decks, ranks, args.rounds, args.steps)
+    finally:
+        if args.workdir is None:
+            shutil.rmtree(work, ignore_errors=True)
     emit({"bench": "stepcost", "case_dir": str(case_dir), "steps": args.steps, "time_step": float(time_step),
           "ranks": ranks, "rounds": args.rounds, "load_average_before": load_before,
           "load_average_after": os.getloadavg(), "settings": settings,
           "note": "LIGGGHTS loop times (no start-up), every setting in turn each round; ratios are of medians"})
-    if args.workdir is None:
-        shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -62,8 +62,9 @@ def source_ranks(source: Path, meta: dict) -> int:
         raise SystemExit(str(exc)) from None
 
 
-def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> dict:
-    """One source case with ``sets``: its new case directory run from the source's packing."""
+def rewave(source: Path, sets: list[str], out: Path, build: str | None, damping: bool = False) -> dict:
+    """One source case with ``sets``: its new case directory run from the source's packing.
+    ``build`` is the LIGGGHTS version line, part of the new case's run key as for any run."""
     meta = read_case_json(source)
     # the waves on the ranks the packing ran on, as the source's own wave runs were; the new
     # case.json says so (its parameters hold no execution settings: without the source's,
@@ -73,7 +74,7 @@ def rewave(source: Path, sets: list[str], out: Path, damping: bool = False) -> d
     if isinstance(meta.get("execution"), dict):
         data["execution"] = meta["execution"]
     case = cfg.case_from_dict(data, f"{source.name} with {' '.join(sets)}")
-    deck = render_case(case, ranks=ranks)
+    deck = render_case(case, ranks=ranks, build=build)
     if not damping and deck.files["in.packing"] != (source / "in.packing").read_text():
         raise SystemExit(f"{' '.join(sets)} changes the packing deck of {source}: not a wave-side setting "
                          "(run `asdem noise` with it and bench/ensemble.py's ensemble test instead; "
@@ -153,8 +154,9 @@ def main() -> None:
         status, values = read_again(d, record)
         base_runs.append({"seed": int(read_case_json(d)["parameters"]["particles"]["seed"]), "case_id": d.name,
                           "status": status, "wall_time": record.wall_time, "values": values})
+    build = launch.liggghts_version()
     with futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        new_runs = list(pool.map(lambda s: rewave(s[0], args.sets, out, args.damping), sources))
+        new_runs = list(pool.map(lambda s: rewave(s[0], args.sets, out, build, args.damping), sources))
     base, new = as_study(base_runs), as_study(new_runs)
     emit({"benchmark": "rewave", "source": str(args.source), "set": args.sets, "damping": args.damping,
           "workdir": str(out),

@@ -264,3 +264,36 @@ def test_stepcost_bench_steps_a_kept_packing_under_each_setting(smoke_run, tmp_p
                              text=True, timeout=120, cwd=tmp_path)
     assert refused.returncode != 0 and "no compressed packing to step from (packing.restart)" in refused.stderr
     assert "Traceback" not in refused.stderr
+
+
+def test_rewave_bench_reruns_the_excited_wave_on_the_kept_packing(smoke_run, tmp_path):
+    # bench/rewave.py on the session run as a one-case noise study: a wave-side override
+    # reruns only the excited wave from the kept packing, keeps the reference record, and
+    # the new case's identity names the LIGGGHTS build and ranks, as any run's does
+    case_dir, _ = smoke_run
+    source = tmp_path / "study"
+    shutil.copytree(case_dir, source / "cases" / case_dir.name)
+    bench = [sys.executable, str(ROOT / "bench" / "rewave.py"), str(source), "--workdir", str(tmp_path / "out")]
+    done = subprocess.run([*bench, "--set", "excitation.amplitude=5e-6", "--jobs", "1"], capture_output=True,
+                          text=True, timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    (new,) = result["runs"]["new"]
+    assert new["status"] == "ok"
+    new_dir = tmp_path / "out" / "cases" / new["case_id"]
+    meta = json.loads((new_dir / "case.json").read_text())
+    source_meta = json.loads((case_dir / "case.json").read_text())
+    assert meta["identity"] == {"liggghts": launch.liggghts_version(), "ranks": source_meta["identity"]["ranks"]}
+    assert meta["identity"]["liggghts"] and meta["parameters"]["excitation"]["amplitude"] == 5e-6
+    run = json.loads((new_dir / "run.json").read_text())
+    assert [s["deck"] for s in run["stages"]] == ["in.wave_excited"]  # the reference deck is unchanged
+    assert (new_dir / "recv_reference.txt").read_bytes() == (case_dir / "recv_reference.txt").read_bytes()
+    assert (new_dir / "recv_excited.txt").read_bytes() != (case_dir / "recv_excited.txt").read_bytes()
+    # judged seed by seed against the source: the one seed is paired with itself
+    assert result["paired"]["velocity_threshold"]["seeds"] == 1
+    assert result["runs"]["source"][0]["case_id"] == case_dir.name
+    # an override that changes the packing deck is another realisation: refused by name
+    refused = subprocess.run([*bench, "--set", "particles.seed=7"], capture_output=True, text=True, timeout=120,
+                             cwd=tmp_path)
+    assert refused.returncode != 0 and "changes the packing deck" in refused.stderr
+    assert "Traceback" not in refused.stderr

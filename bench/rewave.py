@@ -17,9 +17,9 @@ so the kept packing is the same state under the new damping and only the waves s
 campaign with ``reuse_packings = "compressed"`` does). Its case directories keep the
 source's packing files; their case.json holds the new restitution. The reference run is
 reused when its deck is unchanged (it does not depend on the excitation). Each case lands
-in WORKDIR/cases/ID as a normal case directory;
-finished ones are reused. JSON on stdout: the source's and the new values per seed, their
-summaries and the tests.
+in WORKDIR/cases/ID as a normal case directory; finished ones are reused when their run key
+(decks, meshes, ranks, LIGGGHTS build) is the same, and run again otherwise. JSON on stdout:
+the source's and the new values per seed, their summaries and the tests.
 """
 
 from __future__ import annotations
@@ -62,6 +62,14 @@ def source_ranks(source: Path, meta: dict) -> int:
         raise SystemExit(str(exc)) from None
 
 
+def kept_run_key(directory: Path) -> str | None:
+    """The run key in a case directory's case.json; None when it has none or none is readable."""
+    try:
+        return read_case_json(directory).get("run_key")
+    except OutputError:
+        return None
+
+
 def rewave(source: Path, sets: list[str], out: Path, build: str | None, damping: bool = False) -> dict:
     """One source case with ``sets``: its new case directory run from the source's packing.
     ``build`` is the LIGGGHTS version line, part of the new case's run key as for any run."""
@@ -81,7 +89,9 @@ def rewave(source: Path, sets: list[str], out: Path, build: str | None, damping:
                          "a restitution may be rerun on the kept packing with --damping)")
     directory = out / "cases" / deck.case_id
     record = read_run_record(directory)
-    if record is None or not record.ok:
+    # a finished rerun is reused only for the same run key (decks, meshes, ranks, LIGGGHTS
+    # build), as a campaign reuses its results: another template or build is run again
+    if record is None or not record.ok or kept_run_key(directory) != deck.run_key:
         write_case_dir(deck, directory)
         for name in FROM_SOURCE:
             if (source / name).exists():

@@ -292,6 +292,19 @@ def test_rewave_bench_reruns_the_excited_wave_on_the_kept_packing(smoke_run, tmp
     # judged seed by seed against the source: the one seed is paired with itself
     assert result["paired"]["velocity_threshold"]["seeds"] == 1
     assert result["runs"]["source"][0]["case_id"] == case_dir.name
+    # the same call again reuses the finished rerun; a rerun made under another run key
+    # (another template or LIGGGHTS build) is run again
+    args = [*bench, "--set", "excitation.amplitude=5e-6", "--jobs", "1"]
+    kept = (new_dir / "run.json").read_bytes()
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert (new_dir / "run.json").read_bytes() == kept
+    (new_dir / "case.json").write_text(json.dumps({**meta, "run_key": "0000000000000000"}))
+    rerun = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert rerun.returncode == 0, rerun.stderr
+    assert json.loads((new_dir / "case.json").read_text())["run_key"] == meta["run_key"]
+    assert (new_dir / "run.json").read_bytes() != kept
+    assert json.loads(rerun.stdout)["runs"]["new"][0]["values"] == new["values"]  # same packing, same decks
     # an override that changes the packing deck is another realisation: refused by name
     refused = subprocess.run([*bench, "--set", "particles.seed=7"], capture_output=True, text=True, timeout=120,
                              cwd=tmp_path)

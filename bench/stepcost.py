@@ -71,6 +71,7 @@ def sub_once(deck: str, pattern: re.Pattern, repl, count: int = 1) -> str:
 
 
 def halve_skin(deck: str) -> str:
+    """The deck with its neighbour skin halved (pure)."""
     return sub_once(deck, SKIN, lambda m: f"{m.group(1)}{float(m.group(2)) / 2:g}{m.group(3)}")
 
 

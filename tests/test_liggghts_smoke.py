@@ -274,8 +274,8 @@ def test_rewave_bench_reruns_the_excited_wave_on_the_kept_packing(smoke_run, tmp
     source = tmp_path / "study"
     shutil.copytree(case_dir, source / "cases" / case_dir.name)
     bench = [sys.executable, str(ROOT / "bench" / "rewave.py"), str(source), "--workdir", str(tmp_path / "out")]
-    done = subprocess.run([*bench, "--set", "excitation.amplitude=5e-6", "--jobs", "1"], capture_output=True,
-                          text=True, timeout=600, cwd=tmp_path)
+    args = [*bench, "--set", "excitation.amplitude=5e-6", "--jobs", "1"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     (new,) = result["runs"]["new"]
@@ -294,7 +294,6 @@ def test_rewave_bench_reruns_the_excited_wave_on_the_kept_packing(smoke_run, tmp
     assert result["runs"]["source"][0]["case_id"] == case_dir.name
     # the same call again reuses the finished rerun; a rerun made under another run key
     # (another template or LIGGGHTS build) is run again
-    args = [*bench, "--set", "excitation.amplitude=5e-6", "--jobs", "1"]
     kept = (new_dir / "run.json").read_bytes()
     again = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert again.returncode == 0, again.stderr

@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from orchestrator import launch  # noqa: E402
 from orchestrator.casedir import MESH_DIR, read_case_json  # noqa: E402
+from orchestrator.deckcheck import deck_problems  # noqa: E402
 from orchestrator.errors import OutputError  # noqa: E402
 from orchestrator.render import PACKING_DECK, WAVE_DECKS  # noqa: E402
 
@@ -109,6 +110,10 @@ def stepping_deck(reference_deck: str, time_step: str, steps: int) -> str:
     # the same cheap thermo for every setting (the deck's own names the stress modules' forces)
     setup = sub_once(setup, THERMO_STYLE, "thermo_style    custom step atoms ke cpu")
     setup = sub_once(setup, THERMO_EVERY, f"thermo          {steps}")
+    # a case directory may be someone else's: a deck that can run a program is refused, as
+    # asdem refuses one it renders (the settings then change only known lines to fixed text)
+    if problems := deck_problems(WAVE_DECKS["reference"], setup):
+        raise SystemExit("refusing a deck that can run programs on this machine:\n  " + "\n  ".join(problems))
     return f"{setup}run             {steps}\n"
 
 
@@ -159,6 +164,8 @@ def case_inputs(case_dir: Path, ranks: int | None) -> tuple[str, str, int, str]:
             raise SystemExit(f"{case_dir} is not a finished case directory: no {path.name}")
     deck = reference.read_text()
     restart = RESTART.search(deck)
+    if restart is not None and Path(restart.group(1)).name != restart.group(1):
+        raise SystemExit(f"{reference}: read_restart {restart.group(1)!r} is not a file of the case directory")
     if restart is None or not (case_dir / restart.group(1)).is_file():
         raise SystemExit(f"{case_dir}: no compressed packing to step from "
                          f"({restart.group(1) if restart else 'no read_restart in its wave deck'})")

@@ -76,6 +76,14 @@ def test_a_deck_it_does_not_know_is_refused(decks):
         stepcost.stepping_deck(reference.replace("run             0", "run 10"), "6.8e-07", 100)
 
 
+def test_a_deck_that_can_run_a_program_is_refused(decks):
+    # a case directory may be someone else's: its deck is checked as asdem checks its own
+    reference, _ = decks
+    hostile = reference.replace("run             0", "shell           touch /tmp/owned\nrun             0", 1)
+    with pytest.raises(SystemExit, match="can run programs on this machine:\n.*line [0-9]+: `shell  "):
+        stepcost.stepping_deck(hostile, "6.8e-07", 100)
+
+
 def test_a_directory_that_is_no_finished_case_is_refused_by_name(tmp_path):
     with pytest.raises(SystemExit, match="no in.wave_reference"):
         stepcost.case_inputs(tmp_path, None)
@@ -83,4 +91,7 @@ def test_a_directory_that_is_no_finished_case_is_refused_by_name(tmp_path):
         (tmp_path / name).write_text("read_restart    packing.restart\ntimestep 1e-6\n")
     (tmp_path / "meshes").mkdir()
     with pytest.raises(SystemExit, match=r"no compressed packing to step from \(packing.restart\)"):
+        stepcost.case_inputs(tmp_path, None)
+    (tmp_path / "in.wave_reference").write_text("read_restart    ../elsewhere.restart\n")
+    with pytest.raises(SystemExit, match="is not a file of the case directory"):
         stepcost.case_inputs(tmp_path, None)

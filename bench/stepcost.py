@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import arg_parser, emit  # noqa: E402
 from ensemble import ranks_of  # noqa: E402
-from literalcost import TIMESTEP, loops  # noqa: E402
+from literalcost import LOOP, TIMESTEP  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -147,10 +147,11 @@ def time_setting(work: Path, name: str, deck: str, ranks: int, index: int) -> di
     log = work / f"log.{stem}"
     text = log.read_text(errors="replace") if log.exists() else ""
     error = launch.first_error_line(done.stdout + text)
-    if done.returncode != 0 or error or not loops(log):
+    timed = LOOP.findall(text)  # every run's (seconds, steps): the last is the timed one
+    if done.returncode != 0 or error or not timed:
         raise SystemExit(f"setting {name!r} failed in {work} (exit {done.returncode}): "
                          f"{error or launch.log_tail(done.stdout + done.stderr)}")
-    seconds, steps = loops(log)[-1]
+    seconds, steps = float(timed[-1][0]), int(timed[-1][1])
     grid = GRID.search(text)
     return {"loop_s": seconds, "steps": steps, "grid": grid.group(1) if grid else None, **breakdown(text)}
 
